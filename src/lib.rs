@@ -1,8 +1,14 @@
 //! `dilatant`: immersed granular flows with dilatancy.
 //!
 //! The two-fluid model of Montellà, Chauchat, Chareyre, Bonamy & Hsu,
-//! J. Fluid Mech. 925 A13 (2021).
+//! J. Fluid Mech. 925 A13 (2021), solved implicitly on a staggered
+//! finite-volume grid. See `docs/NUMERICS.md` for the discretisation.
 
+// Numerical kernels index several arrays with one loop variable, as the
+// equations do; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
 
 pub mod closures;
+pub mod linalg;
+pub mod mesh;
+pub mod solver;

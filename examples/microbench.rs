@@ -1,0 +1,40 @@
+use dilatant::closures::Closures;
+use dilatant::linalg::{BlockTridiag, LinearSolver};
+use dilatant::mesh::Grid;
+use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
+use dilatant::solver::init::{state_from_rows, static_bed};
+
+fn main() {
+    let grid = Grid::column(250, 0.03, 1.0, 3e-4);
+    let c = Closures::montella2021();
+    let d = Discretisation::new(grid.clone(), c.clone(), [4.146, -8.89], true, 1.0);
+    let rows = static_bed(&grid, &c, 0.575, 3.05e-3, 9.81);
+    let x = state_from_rows(&d.layout, &rows, 0.575);
+    let bdf = Bdf {
+        c0: 100.0,
+        hist: x.iter().map(|v| -100.0 * v).collect(),
+    };
+    let mut ws = Workspace::new(&grid);
+    let mut r = vec![0.0; d.len()];
+    let mut lin = LinearSolver::Column(Box::new(BlockTridiag::new(250)));
+    let n = 200;
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        lin.clear();
+        d.assemble(&x, &bdf, &mut ws, &mut r, &mut lin);
+    }
+    let ta = t.elapsed().as_secs_f64() / n as f64;
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        lin.clear();
+        d.assemble(&x, &bdf, &mut ws, &mut r, &mut lin);
+        let mut b = r.clone();
+        lin.solve(&mut b).unwrap();
+    }
+    let tb = t.elapsed().as_secs_f64() / n as f64;
+    println!(
+        "assemble {:.1} us, assemble+solve {:.1} us",
+        ta * 1e6,
+        tb * 1e6
+    );
+}

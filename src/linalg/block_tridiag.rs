@@ -1,0 +1,579 @@
+//! Block-tridiagonal solver for the single-column (1-D) grid.
+//!
+//! Unknowns are ordered by row of cells; each row holds `M` unknowns, so the
+//! Jacobian is block tridiagonal with M×M blocks (L_j, D_j, U_j). After row
+//! and column equilibration the block Thomas algorithm runs
+//!   D'_0 = D_0,  D'_j = D_j - L_j D'_{j-1}^{-1} U_{j-1},
+//! with partially pivoted LU of each D'_j, then back-substitution: O(n M³).
+//! A few couplings of the discretisation reach two rows (the weight rule and
+//! the normal stresses, docs/NUMERICS.md §6); those entries are kept aside,
+//! and the full system is solved by GMRES on the equilibrated matrix with
+//! the factored block-tridiagonal part as preconditioner, so the Newton
+//! direction is exact. Blocks have a compile-time size so that the inner
+//! loops unroll.
+
+use super::LinearError;
+use crate::solver::lin::Sink;
+
+type Block<const M: usize> = [[f64; M]; M];
+
+pub struct BlockTridiag<const M: usize> {
+    n: usize,
+    lower: Vec<Block<M>>,
+    diag: Vec<Block<M>>,
+    upper: Vec<Block<M>>,
+    /// Equilibrated copies of the blocks (the factorisation overwrites `diag`).
+    s_lower: Vec<Block<M>>,
+    s_diag: Vec<Block<M>>,
+    s_upper: Vec<Block<M>>,
+    /// Entries outside the band: (row, col, value).
+    extra: Vec<(usize, usize, f64)>,
+    piv: Vec<[usize; M]>,
+    x: Vec<Block<M>>,
+    row_scale: Vec<f64>,
+    col_scale: Vec<f64>,
+    gmres: Gmres,
+    /// GMRES iterations of the last solve.
+    pub last_iterations: usize,
+}
+
+/// Krylov workspace.
+struct Gmres {
+    basis: Vec<Vec<f64>>,
+    z: Vec<f64>,
+    w: Vec<f64>,
+    r: Vec<f64>,
+}
+
+/// Most GMRES iterations per solve (the preconditioner misses only a few
+/// two-row couplings, so a handful suffice).
+const GMRES_MAX: usize = 30;
+/// Relative residual at which GMRES stops.
+const GMRES_TOL: f64 = 1e-12;
+
+/// In-place LU with partial pivoting; `false` on an exactly zero pivot.
+fn lu_factor<const M: usize>(a: &mut Block<M>, piv: &mut [usize; M]) -> bool {
+    for k in 0..M {
+        let mut p = k;
+        let mut best = a[k][k].abs();
+        for (r, row) in a.iter().enumerate().skip(k + 1) {
+            if row[k].abs() > best {
+                best = row[k].abs();
+                p = r;
+            }
+        }
+        piv[k] = p;
+        if best == 0.0 {
+            return false;
+        }
+        a.swap(k, p);
+        let inv = 1.0 / a[k][k];
+        let pivot_row = a[k];
+        for row in a.iter_mut().skip(k + 1) {
+            let l = row[k] * inv;
+            row[k] = l;
+            if l != 0.0 {
+                for c in (k + 1)..M {
+                    row[c] -= l * pivot_row[c];
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solves (LU) x = b in place.
+fn lu_solve<const M: usize>(lu: &Block<M>, piv: &[usize; M], b: &mut [f64; M]) {
+    for k in 0..M {
+        b.swap(k, piv[k]);
+    }
+    for r in 1..M {
+        let mut s = b[r];
+        for c in 0..r {
+            s -= lu[r][c] * b[c];
+        }
+        b[r] = s;
+    }
+    for r in (0..M).rev() {
+        let mut s = b[r];
+        for c in (r + 1)..M {
+            s -= lu[r][c] * b[c];
+        }
+        b[r] = s / lu[r][r];
+    }
+}
+
+/// Solves (LU) X = B in place for the M columns of B.
+fn lu_solve_block<const M: usize>(lu: &Block<M>, piv: &[usize; M], b: &mut Block<M>) {
+    for k in 0..M {
+        b.swap(k, piv[k]);
+    }
+    for r in 1..M {
+        for c in 0..r {
+            let l = lu[r][c];
+            if l != 0.0 {
+                let src = b[c];
+                for (dst, s) in b[r].iter_mut().zip(src) {
+                    *dst -= l * s;
+                }
+            }
+        }
+    }
+    for r in (0..M).rev() {
+        for c in (r + 1)..M {
+            let u = lu[r][c];
+            if u != 0.0 {
+                let src = b[c];
+                for (dst, s) in b[r].iter_mut().zip(src) {
+                    *dst -= u * s;
+                }
+            }
+        }
+        let inv = 1.0 / lu[r][r];
+        for v in b[r].iter_mut() {
+            *v *= inv;
+        }
+    }
+}
+
+impl<const M: usize> BlockTridiag<M> {
+    /// `n` block rows of `M` unknowns.
+    pub fn new(n: usize) -> Self {
+        BlockTridiag {
+            n,
+            lower: vec![[[0.0; M]; M]; n],
+            diag: vec![[[0.0; M]; M]; n],
+            upper: vec![[[0.0; M]; M]; n],
+            s_lower: vec![[[0.0; M]; M]; n],
+            s_diag: vec![[[0.0; M]; M]; n],
+            s_upper: vec![[[0.0; M]; M]; n],
+            extra: Vec::new(),
+            piv: vec![[0; M]; n],
+            x: vec![[[0.0; M]; M]; n],
+            row_scale: vec![0.0; n * M],
+            col_scale: vec![0.0; n * M],
+            gmres: Gmres {
+                basis: (0..=GMRES_MAX).map(|_| vec![0.0; n * M]).collect(),
+                z: vec![0.0; n * M],
+                w: vec![0.0; n * M],
+                r: vec![0.0; n * M],
+            },
+            last_iterations: 0,
+        }
+    }
+
+    pub fn clear(&mut self) {
+        for b in self
+            .lower
+            .iter_mut()
+            .chain(self.diag.iter_mut())
+            .chain(self.upper.iter_mut())
+        {
+            *b = [[0.0; M]; M];
+        }
+        self.extra.clear();
+    }
+
+    /// Row equilibration factors of the last solve (1 / largest entry).
+    pub fn row_scale(&self) -> &[f64] {
+        &self.row_scale
+    }
+
+    /// Number of assembled entries outside the band.
+    pub fn extra_entries(&self) -> usize {
+        self.extra.len()
+    }
+
+    /// y = J x with the matrix as assembled (call before `solve`).
+    pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
+        band_multiply(self.n, &self.lower, &self.diag, &self.upper, x, y);
+        for &(r, c, v) in &self.extra {
+            y[r] += v * x[c];
+        }
+    }
+
+    fn equilibrate(&mut self) -> Result<(), LinearError> {
+        let n = self.n;
+        for j in 0..n {
+            for r in 0..M {
+                let mut big = 0.0f64;
+                for c in 0..M {
+                    big = big
+                        .max(self.diag[j][r][c].abs())
+                        .max(self.lower[j][r][c].abs())
+                        .max(self.upper[j][r][c].abs());
+                }
+                if big == 0.0 {
+                    return Err(LinearError::SingularBlock { block: j });
+                }
+                let s = 1.0 / big;
+                self.row_scale[j * M + r] = s;
+                for c in 0..M {
+                    self.diag[j][r][c] *= s;
+                    self.lower[j][r][c] *= s;
+                    self.upper[j][r][c] *= s;
+                }
+            }
+        }
+        for j in 0..n {
+            for c in 0..M {
+                let mut big = 0.0f64;
+                for r in 0..M {
+                    big = big.max(self.diag[j][r][c].abs());
+                    if j + 1 < n {
+                        big = big.max(self.lower[j + 1][r][c].abs());
+                    }
+                    if j > 0 {
+                        big = big.max(self.upper[j - 1][r][c].abs());
+                    }
+                }
+                let s = if big > 0.0 { 1.0 / big } else { 1.0 };
+                self.col_scale[j * M + c] = s;
+                for r in 0..M {
+                    self.diag[j][r][c] *= s;
+                    if j + 1 < n {
+                        self.lower[j + 1][r][c] *= s;
+                    }
+                    if j > 0 {
+                        self.upper[j - 1][r][c] *= s;
+                    }
+                }
+            }
+        }
+        for e in self.extra.iter_mut() {
+            e.2 *= self.row_scale[e.0] * self.col_scale[e.1];
+        }
+        Ok(())
+    }
+
+    /// Factors the equilibrated block-tridiagonal part in place.
+    fn factor(&mut self) -> Result<(), LinearError> {
+        let n = self.n;
+        for j in 0..n {
+            if j > 0 {
+                // D_j -= L_j X_{j-1}.
+                let l = self.lower[j];
+                let xp = self.x[j - 1];
+                let d = &mut self.diag[j];
+                for r in 0..M {
+                    for k in 0..M {
+                        let lrk = l[r][k];
+                        if lrk != 0.0 {
+                            for c in 0..M {
+                                d[r][c] -= lrk * xp[k][c];
+                            }
+                        }
+                    }
+                }
+            }
+            if !lu_factor(&mut self.diag[j], &mut self.piv[j]) {
+                return Err(LinearError::SingularBlock { block: j });
+            }
+            if j + 1 < n {
+                let mut u = self.upper[j];
+                lu_solve_block(&self.diag[j], &self.piv[j], &mut u);
+                self.x[j] = u;
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies the factored preconditioner: b ← T⁻¹ b.
+    fn precondition(&self, b: &mut [f64]) {
+        let n = self.n;
+        let mut z_prev = [0.0; M];
+        for j in 0..n {
+            let mut z = [0.0; M];
+            z.copy_from_slice(&b[j * M..(j + 1) * M]);
+            if j > 0 {
+                let l = &self.lower[j];
+                for r in 0..M {
+                    let mut s = 0.0;
+                    for k in 0..M {
+                        s += l[r][k] * z_prev[k];
+                    }
+                    z[r] -= s;
+                }
+            }
+            lu_solve(&self.diag[j], &self.piv[j], &mut z);
+            b[j * M..(j + 1) * M].copy_from_slice(&z);
+            z_prev = z;
+        }
+        for j in (0..n.saturating_sub(1)).rev() {
+            let (head, tail) = b.split_at_mut((j + 1) * M);
+            let next = &tail[..M];
+            let xj = &self.x[j];
+            for r in 0..M {
+                let mut s = 0.0;
+                for c in 0..M {
+                    s += xj[r][c] * next[c];
+                }
+                head[j * M + r] -= s;
+            }
+        }
+    }
+
+    /// y = A x with the equilibrated matrix A (band and extra entries).
+    fn scaled_multiply(&self, x: &[f64], y: &mut [f64]) {
+        band_multiply(self.n, &self.s_lower, &self.s_diag, &self.s_upper, x, y);
+        for &(r, c, v) in &self.extra {
+            y[r] += v * x[c];
+        }
+    }
+
+    /// Solves J x = b in place. Consumes the assembled matrix: assemble again
+    /// before the next solve.
+    pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
+        self.equilibrate()?;
+        for (bi, s) in b.iter_mut().zip(&self.row_scale) {
+            *bi *= s;
+        }
+        if self.extra.is_empty() {
+            self.factor()?;
+            self.precondition(b);
+            self.last_iterations = 0;
+        } else {
+            self.s_lower.copy_from_slice(&self.lower);
+            self.s_diag.copy_from_slice(&self.diag);
+            self.s_upper.copy_from_slice(&self.upper);
+            self.factor()?;
+            self.last_iterations = self.gmres(b)?;
+        }
+        for (bi, s) in b.iter_mut().zip(&self.col_scale) {
+            *bi *= s;
+        }
+        if b.iter().any(|v| !v.is_finite()) {
+            return Err(LinearError::SingularBlock { block: self.n });
+        }
+        Ok(())
+    }
+
+    /// Right-preconditioned GMRES for A x = b (b in, x out), from x0 = T⁻¹ b.
+    fn gmres(&mut self, b: &mut [f64]) -> Result<usize, LinearError> {
+        let len = b.len();
+        let mut g = std::mem::replace(
+            &mut self.gmres,
+            Gmres {
+                basis: Vec::new(),
+                z: Vec::new(),
+                w: Vec::new(),
+                r: Vec::new(),
+            },
+        );
+        // x0 = T⁻¹ b; r0 = b - A x0.
+        let bnorm = norm(b);
+        let mut x = b.to_vec();
+        self.precondition(&mut x);
+        self.scaled_multiply(&x, &mut g.w);
+        for k in 0..len {
+            g.r[k] = b[k] - g.w[k];
+        }
+        let beta = norm(&g.r);
+        let mut iterations = 0;
+        if beta > GMRES_TOL * bnorm {
+            let m = GMRES_MAX;
+            let mut h = vec![[0.0f64; GMRES_MAX + 1]; GMRES_MAX];
+            let (mut cs, mut sn) = ([0.0; GMRES_MAX], [0.0; GMRES_MAX]);
+            let mut e = [0.0f64; GMRES_MAX + 1];
+            e[0] = beta;
+            for k in 0..len {
+                g.basis[0][k] = g.r[k] / beta;
+            }
+            let mut used = 0;
+            for it in 0..m {
+                // w = A T⁻¹ v_it.
+                g.z.copy_from_slice(&g.basis[it]);
+                self.precondition(&mut g.z);
+                self.scaled_multiply(&g.z, &mut g.w);
+                for i in 0..=it {
+                    let hij = dot(&g.w, &g.basis[i]);
+                    h[it][i] = hij;
+                    for k in 0..len {
+                        g.w[k] -= hij * g.basis[i][k];
+                    }
+                }
+                let hn = norm(&g.w);
+                h[it][it + 1] = hn;
+                if hn > 0.0 {
+                    for k in 0..len {
+                        g.basis[it + 1][k] = g.w[k] / hn;
+                    }
+                }
+                for i in 0..it {
+                    let t = cs[i] * h[it][i] + sn[i] * h[it][i + 1];
+                    h[it][i + 1] = -sn[i] * h[it][i] + cs[i] * h[it][i + 1];
+                    h[it][i] = t;
+                }
+                let d = (h[it][it] * h[it][it] + h[it][it + 1] * h[it][it + 1]).sqrt();
+                cs[it] = h[it][it] / d;
+                sn[it] = h[it][it + 1] / d;
+                h[it][it] = d;
+                h[it][it + 1] = 0.0;
+                e[it + 1] = -sn[it] * e[it];
+                e[it] *= cs[it];
+                used = it + 1;
+                if e[it + 1].abs() <= GMRES_TOL * bnorm || hn == 0.0 {
+                    break;
+                }
+            }
+            let mut y = [0.0f64; GMRES_MAX];
+            for i in (0..used).rev() {
+                let mut s = e[i];
+                for k in (i + 1)..used {
+                    s -= h[k][i] * y[k];
+                }
+                y[i] = s / h[i][i];
+            }
+            g.z.fill(0.0);
+            for i in 0..used {
+                for k in 0..len {
+                    g.z[k] += y[i] * g.basis[i][k];
+                }
+            }
+            self.precondition(&mut g.z);
+            for k in 0..len {
+                x[k] += g.z[k];
+            }
+            iterations = used;
+        }
+        b.copy_from_slice(&x);
+        self.gmres = g;
+        Ok(iterations)
+    }
+}
+
+impl<const M: usize> Sink for BlockTridiag<M> {
+    #[inline]
+    fn add(&mut self, row: usize, col: u32, value: f64) {
+        let col = col as usize;
+        let (br, bc) = (row / M, col / M);
+        let (r, c) = (row % M, col % M);
+        if bc == br {
+            self.diag[br][r][c] += value;
+        } else if bc + 1 == br {
+            self.lower[br][r][c] += value;
+        } else if bc == br + 1 {
+            self.upper[br][r][c] += value;
+        } else {
+            self.extra.push((row, col, value));
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+fn band_multiply<const M: usize>(
+    n: usize,
+    lower: &[Block<M>],
+    diag: &[Block<M>],
+    upper: &[Block<M>],
+    x: &[f64],
+    y: &mut [f64],
+) {
+    for j in 0..n {
+        for r in 0..M {
+            let mut s = 0.0;
+            for c in 0..M {
+                s += diag[j][r][c] * x[j * M + c];
+                if j > 0 {
+                    s += lower[j][r][c] * x[(j - 1) * M + c];
+                }
+                if j + 1 < n {
+                    s += upper[j][r][c] * x[(j + 1) * M + c];
+                }
+            }
+            y[j * M + r] = s;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A badly scaled block-tridiagonal system with a zero diagonal entry in
+    /// every block (a constraint row), solved to round-off.
+    #[test]
+    fn solves_badly_scaled_saddle_like_system() {
+        const M: usize = 4;
+        let n = 40;
+        let mut a = BlockTridiag::<M>::new(n);
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let scales = [1e11, 1e9, 1.0, 1e-3];
+        for j in 0..n {
+            for r in 0..M {
+                for c in 0..M {
+                    let row = j * M + r;
+                    let s = scales[r];
+                    let diag = if r == c && r != 2 { 4.0 } else { 0.0 };
+                    if !(r == 2 && c == 2) {
+                        a.add(row, (j * M + c) as u32, s * (rnd() + diag));
+                    }
+                    if j > 0 {
+                        a.add(row, ((j - 1) * M + c) as u32, s * rnd() * 0.5);
+                    }
+                    if j + 1 < n {
+                        a.add(row, ((j + 1) * M + c) as u32, s * rnd() * 0.5);
+                    }
+                }
+            }
+        }
+        let x: Vec<f64> = (0..n * M).map(|k| (k as f64 * 0.37).sin()).collect();
+        let mut b = vec![0.0; n * M];
+        a.multiply(&x, &mut b);
+        let mut sol = b.clone();
+        a.solve(&mut sol).unwrap();
+        let err = x
+            .iter()
+            .zip(&sol)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "max error {err:e}");
+    }
+
+    #[test]
+    fn out_of_band_entries_are_solved_exactly() {
+        const M: usize = 3;
+        let n = 30;
+        let mut a = BlockTridiag::<M>::new(n);
+        for k in 0..n * M {
+            a.add(k, k as u32, 4.0 + (k % 5) as f64);
+            if k + M < n * M {
+                a.add(k, (k + M) as u32, -1.0);
+                a.add(k + M, k as u32, -1.5);
+            }
+            // Two-row couplings, outside the band.
+            if k + 2 * M < n * M {
+                a.add(k, (k + 2 * M) as u32, 0.7);
+                a.add(k + 2 * M, k as u32, -0.4);
+            }
+        }
+        assert!(a.extra_entries() > 0);
+        let x: Vec<f64> = (0..n * M).map(|k| 1.0 + (k as f64).cos()).collect();
+        let mut b = vec![0.0; n * M];
+        a.multiply(&x, &mut b);
+        a.solve(&mut b).unwrap();
+        let err = x
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            err < 1e-10,
+            "max error {err:e}, {} iterations",
+            a.last_iterations
+        );
+    }
+}

@@ -1,0 +1,77 @@
+//! Linear solvers for the Newton systems.
+//!
+//! The physics is assembled once, on the 2-D staggered grid; only the linear
+//! solver is specialised. A single periodic column gives a block-tridiagonal
+//! Jacobian (blocks of the unknowns of one row of cells) solved in O(n) by
+//! [`BlockTridiag`]; any other grid goes to a general sparse LU
+//! ([`SparseLu`], faer). Both equilibrate rows and columns first: the
+//! Jacobian mixes drag (~1e9), frictional viscosity (~1e11) and unit-size
+//! constraint rows.
+
+pub mod block_tridiag;
+pub mod sparse;
+
+pub use block_tridiag::BlockTridiag;
+pub use sparse::SparseLu;
+
+use crate::solver::layout::NV;
+use crate::solver::lin::Sink;
+
+/// Why a linear solve failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinearError {
+    #[error("singular Jacobian block at row {block}")]
+    SingularBlock { block: usize },
+    #[error("sparse LU failed: {0}")]
+    Sparse(String),
+}
+
+/// The solver chosen for a grid.
+pub enum LinearSolver {
+    Column(Box<BlockTridiag<NV>>),
+    Sparse(SparseLu),
+}
+
+impl LinearSolver {
+    /// Clears the matrix for a new assembly.
+    pub fn clear(&mut self) {
+        match self {
+            LinearSolver::Column(s) => s.clear(),
+            LinearSolver::Sparse(s) => s.clear(),
+        }
+    }
+
+    /// Solves J x = b in place.
+    pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
+        match self {
+            LinearSolver::Column(s) => s.solve(b),
+            LinearSolver::Sparse(s) => s.solve(b),
+        }
+    }
+
+    /// Row equilibration factors of the last solve.
+    pub fn row_scale(&self) -> &[f64] {
+        match self {
+            LinearSolver::Column(s) => s.row_scale(),
+            LinearSolver::Sparse(s) => s.row_scale(),
+        }
+    }
+
+    /// y = J x with the assembled (unscaled) matrix, for tests and checks.
+    pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
+        match self {
+            LinearSolver::Column(s) => s.multiply(x, y),
+            LinearSolver::Sparse(s) => s.multiply(x, y),
+        }
+    }
+}
+
+impl Sink for LinearSolver {
+    #[inline]
+    fn add(&mut self, row: usize, col: u32, value: f64) {
+        match self {
+            LinearSolver::Column(s) => s.add(row, col, value),
+            LinearSolver::Sparse(s) => s.add(row, col, value),
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! Structured rectilinear grid: one type for the 1-D column and the 2-D box.
+//!
+//! Each axis is described by its face coordinates, so stretched grids need no
+//! special case: every operator is written in finite-volume form with cell
+//! widths and centre distances. x is down-slope, y bed-normal (up), z is a flat
+//! span-wise axis of one cell. The 1-D avalanche column is this grid with one
+//! periodic cell in x.
+
+/// One coordinate axis: cells between consecutive faces.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Axis {
+    faces: Vec<f64>,
+    centres: Vec<f64>,
+    widths: Vec<f64>,
+    periodic: bool,
+}
+
+impl Axis {
+    /// `n` equal cells over `[0, length]`.
+    pub fn uniform(n: usize, length: f64, periodic: bool) -> Axis {
+        Axis::graded(n, length, 1.0, periodic)
+    }
+
+    /// `n` cells over `[0, length]` in geometric progression, the last cell
+    /// `ratio` times the first (OpenFOAM's simpleGrading). `ratio = 1` is uniform.
+    pub fn graded(n: usize, length: f64, ratio: f64, periodic: bool) -> Axis {
+        assert!(n > 0 && length > 0.0 && ratio > 0.0);
+        let widths: Vec<f64> = if n == 1 || ratio == 1.0 {
+            vec![length / n as f64; n]
+        } else {
+            let q = ratio.powf(1.0 / (n as f64 - 1.0));
+            let first = length * (1.0 - q) / (1.0 - q.powi(n as i32));
+            (0..n).map(|k| first * q.powi(k as i32)).collect()
+        };
+        let mut faces = Vec::with_capacity(n + 1);
+        faces.push(0.0);
+        let mut acc = 0.0;
+        for w in &widths {
+            acc += w;
+            faces.push(acc);
+        }
+        faces[n] = length;
+        Axis::from_faces(faces, periodic)
+    }
+
+    /// An axis from increasing face coordinates.
+    pub fn from_faces(faces: Vec<f64>, periodic: bool) -> Axis {
+        assert!(faces.len() >= 2);
+        assert!(faces.windows(2).all(|w| w[1] > w[0]), "faces must increase");
+        let centres = faces.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+        let widths = faces.windows(2).map(|w| w[1] - w[0]).collect();
+        Axis {
+            faces,
+            centres,
+            widths,
+            periodic,
+        }
+    }
+
+    /// Number of cells.
+    pub fn n(&self) -> usize {
+        self.widths.len()
+    }
+
+    pub fn periodic(&self) -> bool {
+        self.periodic
+    }
+
+    pub fn length(&self) -> f64 {
+        self.faces[self.n()] - self.faces[0]
+    }
+
+    pub fn face(&self, f: usize) -> f64 {
+        self.faces[f]
+    }
+
+    pub fn faces(&self) -> &[f64] {
+        &self.faces
+    }
+
+    pub fn centre(&self, c: usize) -> f64 {
+        self.centres[c]
+    }
+
+    pub fn width(&self, c: usize) -> f64 {
+        self.widths[c]
+    }
+
+    /// Whether face `f` (0..=n) is a wall.
+    pub fn is_wall(&self, f: usize) -> bool {
+        !self.periodic && (f == 0 || f == self.n())
+    }
+
+    /// The cells on either side of face `f`: (below, above), `None` at a wall.
+    pub fn neighbours(&self, f: usize) -> (Option<usize>, Option<usize>) {
+        let n = self.n();
+        if self.periodic {
+            let f = f % n;
+            (Some((f + n - 1) % n), Some(f))
+        } else {
+            let lo = if f == 0 { None } else { Some(f - 1) };
+            let hi = if f == n { None } else { Some(f) };
+            (lo, hi)
+        }
+    }
+
+    /// Distance between the centres on either side of face `f`; at a wall the
+    /// distance from the wall to the adjacent centre.
+    pub fn centre_distance(&self, f: usize) -> f64 {
+        let n = self.n();
+        match self.neighbours(f) {
+            (Some(lo), Some(hi)) => {
+                if self.periodic && f.is_multiple_of(n) {
+                    self.widths[lo] / 2.0 + self.widths[hi] / 2.0
+                } else {
+                    self.centres[hi] - self.centres[lo]
+                }
+            }
+            (None, Some(hi)) => self.widths[hi] / 2.0,
+            (Some(lo), None) => self.widths[lo] / 2.0,
+            (None, None) => unreachable!("an axis has at least one cell"),
+        }
+    }
+
+    /// Linear-interpolation weights (w_below, w_above) at face `f`, summing to
+    /// one; a wall takes the adjacent cell's value (zero normal gradient).
+    pub fn interp_weights(&self, f: usize) -> (f64, f64) {
+        match self.neighbours(f) {
+            (Some(lo), Some(hi)) => {
+                let a = self.widths[lo] / 2.0;
+                let b = self.widths[hi] / 2.0;
+                (b / (a + b), a / (a + b))
+            }
+            (None, Some(_)) => (0.0, 1.0),
+            (Some(_), None) => (1.0, 0.0),
+            (None, None) => unreachable!(),
+        }
+    }
+
+    /// Number of distinct faces: n on a periodic axis (face n is face 0),
+    /// n + 1 on a walled one.
+    pub fn face_count(&self) -> usize {
+        if self.periodic {
+            self.n()
+        } else {
+            self.n() + 1
+        }
+    }
+}
+
+/// The grid: x (down-slope) and y (bed-normal) axes; z is flat.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    pub x: Axis,
+    pub y: Axis,
+}
+
+impl Grid {
+    /// The 1-D avalanche column: one periodic cell of width `width` in x and
+    /// `ny` cells over `height` in y, graded by `ratio` (top / bottom cell).
+    pub fn column(ny: usize, height: f64, ratio: f64, width: f64) -> Grid {
+        Grid {
+            x: Axis::uniform(1, width, true),
+            y: Axis::graded(ny, height, ratio, false),
+        }
+    }
+
+    pub fn nx(&self) -> usize {
+        self.x.n()
+    }
+
+    pub fn ny(&self) -> usize {
+        self.y.n()
+    }
+
+    pub fn cells(&self) -> usize {
+        self.nx() * self.ny()
+    }
+
+    /// Whether the grid is a single periodic column (the 1-D case).
+    pub fn is_column(&self) -> bool {
+        self.nx() == 1 && self.x.periodic()
+    }
+
+    /// Cell volume per unit span [m^2].
+    pub fn volume(&self, i: usize, j: usize) -> f64 {
+        self.x.width(i) * self.y.width(j)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn graded_axis_spans_and_grades() {
+        let a = Axis::graded(50, 0.03, 4.0, false);
+        assert!((a.length() - 0.03).abs() < 1e-15);
+        let r = a.width(49) / a.width(0);
+        assert!((r - 4.0).abs() < 1e-9, "{r}");
+        let total: f64 = (0..50).map(|c| a.width(c)).sum();
+        assert!((total - 0.03).abs() < 1e-15);
+    }
+
+    #[test]
+    fn periodic_single_cell_is_its_own_neighbour() {
+        let a = Axis::uniform(1, 1e-3, true);
+        assert_eq!(a.neighbours(0), (Some(0), Some(0)));
+        assert_eq!(a.neighbours(1), (Some(0), Some(0)));
+        assert!((a.centre_distance(0) - 1e-3).abs() < 1e-18);
+        assert_eq!(a.interp_weights(0), (0.5, 0.5));
+        assert_eq!(a.face_count(), 1);
+    }
+
+    #[test]
+    fn walls_and_distances() {
+        let a = Axis::uniform(4, 1.0, false);
+        assert!(a.is_wall(0) && a.is_wall(4) && !a.is_wall(2));
+        assert_eq!(a.neighbours(0), (None, Some(0)));
+        assert!((a.centre_distance(0) - 0.125).abs() < 1e-15);
+        assert!((a.centre_distance(2) - 0.25).abs() < 1e-15);
+        let (wl, wh) = a.interp_weights(2);
+        assert!((wl - 0.5).abs() < 1e-15 && (wh - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn interpolation_is_exact_for_linear_fields_on_stretched_axes() {
+        let a = Axis::graded(10, 1.0, 3.0, false);
+        for f in 1..10 {
+            let (wl, wh) = a.interp_weights(f);
+            let v = wl * a.centre(f - 1) + wh * a.centre(f);
+            assert!((v - a.face(f)).abs() < 1e-14);
+        }
+    }
+}

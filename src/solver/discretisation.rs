@@ -1,0 +1,883 @@
+//! The discrete two-fluid equations: residual R(x) and Jacobian ∂R/∂x.
+//!
+//! Finite volumes on the staggered grid of [`super::layout`]. With the BDF
+//! approximation ∂q/∂t ≈ c0 q + h_q (h_q from earlier steps), every equation
+//! is written as R = 0 per unit volume of its control volume:
+//!
+//! - solid mass, cell:  ∂φ/∂t + Σ_faces ±A φ^up u^s_n / V
+//! - mixture, cell:     Σ_faces ±A [φ^up u^s_n + (1-φ^up) u^f_n] / V
+//!   (replaced by p = 0 in the reference cell, the pressure datum)
+//! - plastic fraction:  ∂φ_pl/∂t + u^s·∇φ_pl (upwind) + φ_pl δ ‖D^s‖      (2.21)
+//! - shear pressure:    ∂p_ss/∂t + u^s·∇p_ss (upwind) - K2 φ ‖D^s‖ (p_∞ - p_ss)  (2.23)
+//! - solid momentum, face n:
+//!   ρs φ^c (∂u^s_n/∂t + u^s·∇u^s_n) - φ^w Δρ g_n - β (u^f_n - u^s_n)
+//!   + ∂_n P + φ^c ∂_n p - (∇·τ^s)_n                                     (2.4)
+//! - fluid momentum, face n:
+//!   ρf (1-φ^c)(∂u^f_n/∂t + u^f·∇u^f_n) + β (u^f_n - u^s_n)
+//!   + (1-φ^c) ∂_n p - (∇·τ^f)_n                                         (2.5)
+//!
+//! φ^up is the upwind (donor) fraction, φ^c the volume-weighted content of the
+//! face control volume, φ^w the content that weighs on the face (the half of
+//! a cell facing against gravity holds no more than the cell beyond it, so a
+//! partly filled cell rests on its lower face; see docs/NUMERICS.md §3).
+//! Stresses: τ = 2 η dev(D); normal components at cells, shear at corners.
+//!
+//! Every quantity is a [`Lin`] so the same code yields the Jacobian.
+
+use super::layout::{Layout, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::lin::{Lin, Sink, emit};
+use crate::closures::{Closures, strain};
+use crate::mesh::Grid;
+
+/// The time-derivative approximation ∂q/∂t ≈ c0 q + hist[q] for one step.
+#[derive(Clone, Debug)]
+pub struct Bdf {
+    pub c0: f64,
+    pub hist: Vec<f64>,
+}
+
+/// The discrete problem of one stage (settling or avalanche).
+#[derive(Clone, Debug)]
+pub struct Discretisation {
+    pub grid: Grid,
+    pub layout: Layout,
+    pub closures: Closures,
+    /// Gravity (g_x, g_y) in the tilted frame [m s^-2].
+    pub gravity: [f64; 2],
+    /// Whether φ_pl evolves (off during settling: φ_pl frozen).
+    pub dilatancy: bool,
+    /// Drag floor that keeps the solid momentum regular where φ → 0 [kg m^-3 s^-1].
+    pub beta_floor: f64,
+    /// The cell whose mixture equation is replaced by p = 0.
+    pub p_ref_cell: (usize, usize),
+    /// Particle pressure at or below which the frictional viscosity is
+    /// explicit (see [`Discretisation::freeze_viscosity`]) [Pa].
+    pub ghost_pressure: f64,
+    /// Velocity over which upwinding switches donor smoothly [m s^-1].
+    pub upwind_width: f64,
+}
+
+/// Cell-centred quantities shared by several equations.
+#[derive(Clone, Copy)]
+struct CellQ {
+    /// Particle pressure P = max(p_c + p_ss, P_min).
+    p: Lin<4>,
+    /// D_xx, D_yy per phase (0 solid, 1 fluid).
+    dxx: [Lin<2>; 2],
+    dyy: [Lin<2>; 2],
+    /// ‖D^s‖.
+    strain: Lin<24>,
+    /// Normal stresses (xx, yy) of the solid and of the fluid.
+    tau_s: [Lin<64>; 2],
+    tau_f: [Lin<64>; 2],
+}
+
+/// Corner quantities (x-face f, y-face g).
+#[derive(Clone, Copy)]
+struct CornerQ {
+    dudy: [Lin<2>; 2],
+    dvdx: [Lin<2>; 2],
+    tau_s: Lin<64>,
+    tau_f: Lin<64>,
+}
+
+/// Scratch memory for an assembly, allocated once per grid.
+pub struct Workspace {
+    cells: Vec<CellQ>,
+    corners: Vec<CornerQ>,
+    /// ρs ν^s frozen at the reference (predicted) state, where the particle
+    /// pressure is too small for an implicit frictional viscosity (see
+    /// [`Discretisation::freeze_viscosity`]); `None` where ν^s is implicit.
+    frozen_cells: Vec<Option<f64>>,
+    frozen_corners: Vec<Option<f64>>,
+    /// Whether `prepare` should record the frozen viscosities.
+    recording: bool,
+}
+
+impl Workspace {
+    pub fn new(grid: &Grid) -> Workspace {
+        let cell = CellQ {
+            p: Lin::cst(0.0),
+            dxx: [Lin::cst(0.0); 2],
+            dyy: [Lin::cst(0.0); 2],
+            strain: Lin::cst(0.0),
+            tau_s: [Lin::cst(0.0); 2],
+            tau_f: [Lin::cst(0.0); 2],
+        };
+        let corner = CornerQ {
+            dudy: [Lin::cst(0.0); 2],
+            dvdx: [Lin::cst(0.0); 2],
+            tau_s: Lin::cst(0.0),
+            tau_f: Lin::cst(0.0),
+        };
+        let corners = grid.x.face_count() * (grid.ny() + 1);
+        Workspace {
+            cells: vec![cell; grid.cells()],
+            corners: vec![corner; corners],
+            frozen_cells: vec![None; grid.cells()],
+            frozen_corners: vec![None; corners],
+            recording: false,
+        }
+    }
+}
+
+/// Axis of a face's normal.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Dir {
+    X,
+    Y,
+}
+
+/// Geometry of one momentum control volume (a face), for either axis.
+struct Face {
+    dir: Dir,
+    /// Row of the unknown (solid slot; the fluid slot is +1).
+    slot: usize,
+    /// Cells below and above along the normal.
+    lo: (usize, usize),
+    hi: (usize, usize),
+    /// Centre distance across the face.
+    h: f64,
+    /// Widths along the normal of the two cells.
+    w_lo: f64,
+    w_hi: f64,
+    /// Width of the control volume along the tangential axis.
+    t_width: f64,
+    /// The two corners bounding the face along the tangential axis.
+    corners: [usize; 2],
+}
+
+impl Discretisation {
+    pub fn new(
+        grid: Grid,
+        closures: Closures,
+        gravity: [f64; 2],
+        dilatancy: bool,
+        beta_floor: f64,
+    ) -> Self {
+        let layout = Layout::new(&grid);
+        let p_ref_cell = (0, grid.ny() - 1);
+        let ghost_pressure = 100.0 * closures.p_min;
+        Discretisation {
+            ghost_pressure,
+            upwind_width: 1e-9,
+            grid,
+            layout,
+            closures,
+            gravity,
+            dilatancy,
+            beta_floor,
+            p_ref_cell,
+        }
+    }
+
+    #[inline]
+    fn cx(&self) -> usize {
+        self.grid.x.face_count()
+    }
+
+    #[inline]
+    fn corner_index(&self, f: usize, g: usize) -> usize {
+        g * self.cx() + (f % self.cx())
+    }
+
+    #[inline]
+    fn cell_index(&self, i: usize, j: usize) -> usize {
+        j * self.grid.nx() + i
+    }
+
+    /// u_x of `phase` (0 solid, 1 fluid) on x-face f of row j.
+    #[inline]
+    fn u(&self, x: &[f64], f: usize, j: usize, phase: usize) -> Lin<1> {
+        if self.grid.x.is_wall(f) {
+            Lin::cst(0.0)
+        } else {
+            let k = self.layout.idx(f % self.grid.nx(), j, US + phase);
+            Lin::var(k, x[k])
+        }
+    }
+
+    /// u_y of `phase` on y-face g of column i.
+    #[inline]
+    fn v(&self, x: &[f64], i: usize, g: usize, phase: usize) -> Lin<1> {
+        if self.grid.y.is_wall(g) {
+            Lin::cst(0.0)
+        } else {
+            let k = self.layout.idx(i, g - 1, VS + phase);
+            Lin::var(k, x[k])
+        }
+    }
+
+    #[inline]
+    fn cell_var(&self, x: &[f64], (i, j): (usize, usize), var: usize) -> Lin<1> {
+        let k = self.layout.idx(i, j, var);
+        Lin::var(k, x[k])
+    }
+
+    /// The cell beyond `c` along `dir` in direction `step` (±1), if any.
+    fn beyond(&self, dir: Dir, (i, j): (usize, usize), step: isize) -> Option<(usize, usize)> {
+        match dir {
+            Dir::X => {
+                let n = self.grid.nx() as isize;
+                let k = i as isize + step;
+                if self.grid.x.periodic() {
+                    Some((k.rem_euclid(n) as usize, j))
+                } else if (0..n).contains(&k) {
+                    Some((k as usize, j))
+                } else {
+                    None
+                }
+            }
+            Dir::Y => {
+                let k = j as isize + step;
+                (0..self.grid.ny() as isize)
+                    .contains(&k)
+                    .then_some((i, k as usize))
+            }
+        }
+    }
+
+    /// Particle pressure P = max(p_c(φ, φ_pl) + p_ss, P_min) of a cell.
+    fn particle_pressure(&self, x: &[f64], c: (usize, usize)) -> Lin<4> {
+        let phi = self.cell_var(x, c, PHI);
+        let phi_pl = self.cell_var(x, c, PHI_PL);
+        let p_ss = self.cell_var(x, c, P_SS);
+        let pc = self.closures.contact_pressure(phi.v, phi_pl.v);
+        let raw = pc.value + p_ss.v;
+        if raw > self.closures.p_min {
+            let mut p = Lin::cst(raw);
+            p.grad(pc.d_phi, &phi)
+                .grad(pc.d_phi_pl, &phi_pl)
+                .grad(1.0, &p_ss);
+            p
+        } else {
+            Lin::cst(self.closures.p_min)
+        }
+    }
+
+    /// ‖D‖ from strain components.
+    fn strain_norm<const A: usize, const B: usize, const C: usize>(
+        &self,
+        dxx: &Lin<A>,
+        dyy: &Lin<B>,
+        dxy: &Lin<C>,
+    ) -> Lin<24> {
+        let n = strain::norm(self.closures.strain_rate, dxx.v, dyy.v, dxy.v);
+        let mut out = Lin::cst(n.value);
+        out.grad(n.d[0], dxx).grad(n.d[1], dyy).grad(n.d[2], dxy);
+        out
+    }
+
+    /// Solid viscosity ρs ν^s as a Lin of (‖D‖, P), or the frozen value.
+    fn solid_viscosity<const A: usize, const B: usize>(
+        &self,
+        strain: &Lin<A>,
+        p: &Lin<B>,
+        frozen: &mut Option<f64>,
+        recording: bool,
+    ) -> Lin<48> {
+        let c = &self.closures;
+        let nu = c.solid_viscosity(strain.v, p.v);
+        let rho = c.material.rho_s;
+        if recording {
+            *frozen = self.needs_freezing(p.v).then_some(rho * nu.value);
+        }
+        if let Some(value) = *frozen {
+            return Lin::cst(value);
+        }
+        let mut out = Lin::cst(rho * nu.value);
+        out.grad(rho * nu.d_strain, strain).grad(rho * nu.d_p, p);
+        out
+    }
+
+    /// Whether the frictional viscosity at particle pressure `p` is
+    /// evaluated explicitly (see [`Discretisation::freeze_viscosity`]).
+    fn needs_freezing(&self, p: f64) -> bool {
+        p <= self.ghost_pressure
+    }
+
+    /// Records, at the reference state `x_ref` (the step's predictor), the
+    /// frictional viscosity of every location whose particle pressure is at
+    /// most `ghost_pressure` (100 P_min by default): the suspension before
+    /// contacts form and the clear fluid. There the frictional stress is a
+    /// regularised sign function of D, τ ≈ μ P sign(D) outside |D| < λr,
+    /// bounded by μ·1e-4 Pa and negligible against drag and weight, but its
+    /// vanishing tangent makes Newton flip the sign of D every iteration.
+    /// Assemblies until the next call use these values as constants: an
+    /// explicit coefficient extrapolated to second order. Everywhere else
+    /// (the bed, including its surface cells where the same sign-like
+    /// behaviour carries real weight) ν^s is fully implicit.
+    pub fn freeze_viscosity(&self, x_ref: &[f64], ws: &mut Workspace) {
+        ws.recording = true;
+        self.prepare(x_ref, ws);
+        ws.recording = false;
+    }
+
+    /// Makes every frictional viscosity implicit (no frozen locations).
+    pub fn unfreeze_viscosity(&self, ws: &mut Workspace) {
+        ws.frozen_cells.fill(None);
+        ws.frozen_corners.fill(None);
+    }
+
+    /// Fluid effective dynamic viscosity as a Lin of (φ, ‖D^s‖, P).
+    fn fluid_viscosity<const A: usize, const B: usize, const C: usize>(
+        &self,
+        phi: &Lin<A>,
+        strain: &Lin<B>,
+        p: &Lin<C>,
+    ) -> Lin<48> {
+        let eta = self.closures.fluid_viscosity(phi.v, strain.v, p.v);
+        let mut out = Lin::cst(eta.value);
+        out.grad(eta.d_phi, phi)
+            .grad(eta.d_strain, strain)
+            .grad(eta.d_p, p);
+        out
+    }
+
+    /// Interpolates a cell quantity to corner (f, g) with the axes' weights.
+    fn corner_interp<const N: usize, const M: usize>(
+        &self,
+        f: usize,
+        g: usize,
+        get: impl Fn((usize, usize)) -> Lin<M>,
+    ) -> Lin<N> {
+        let (xl, xh) = self.grid.x.neighbours(f);
+        let (wxl, wxh) = self.grid.x.interp_weights(f);
+        let (yl, yh) = self.grid.y.neighbours(g);
+        let (wyl, wyh) = self.grid.y.interp_weights(g);
+        let mut out = Lin::cst(0.0);
+        for (ci, wx) in [(xl, wxl), (xh, wxh)] {
+            for (cj, wy) in [(yl, wyl), (yh, wyh)] {
+                if let (Some(i), Some(j)) = (ci, cj) {
+                    let w = wx * wy;
+                    if w != 0.0 {
+                        out.add(w, &get((i, j)));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Computes the cell and corner quantities of `ws` at state `x`.
+    fn prepare(&self, x: &[f64], ws: &mut Workspace) {
+        let (nx, ny) = (self.grid.nx(), self.grid.ny());
+        for j in 0..ny {
+            for i in 0..nx {
+                let q = &mut ws.cells[j * nx + i];
+                q.p = self.particle_pressure(x, (i, j));
+                for ph in 0..2 {
+                    let dx = self.grid.x.width(i);
+                    let dy = self.grid.y.width(j);
+                    q.dxx[ph] = Lin::comb(&[
+                        (1.0 / dx, &self.u(x, i + 1, j, ph)),
+                        (-1.0 / dx, &self.u(x, i, j, ph)),
+                    ]);
+                    q.dyy[ph] = Lin::comb(&[
+                        (1.0 / dy, &self.v(x, i, j + 1, ph)),
+                        (-1.0 / dy, &self.v(x, i, j, ph)),
+                    ]);
+                }
+            }
+        }
+        let cx = self.cx();
+        for g in 0..=ny {
+            for f in 0..cx {
+                let k = g * cx + f;
+                let mut frozen = ws.frozen_corners[k];
+                let corner = self.corner(x, &ws.cells, f, g, &mut frozen, ws.recording);
+                ws.corners[k] = corner;
+                ws.frozen_corners[k] = frozen;
+            }
+        }
+        for j in 0..ny {
+            for i in 0..nx {
+                self.cell_stress(x, ws, i, j);
+            }
+        }
+    }
+
+    fn corner(
+        &self,
+        x: &[f64],
+        cells: &[CellQ],
+        f: usize,
+        g: usize,
+        frozen: &mut Option<f64>,
+        recording: bool,
+    ) -> CornerQ {
+        let hy = self.grid.y.centre_distance(g);
+        let hx = self.grid.x.centre_distance(f);
+        let (yl, yh) = self.grid.y.neighbours(g);
+        let (xl, xh) = self.grid.x.neighbours(f);
+        let mut dudy = [Lin::cst(0.0); 2];
+        let mut dvdx = [Lin::cst(0.0); 2];
+        for ph in 0..2 {
+            let below = yl.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
+            let above = yh.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
+            dudy[ph] = Lin::comb(&[(1.0 / hy, &above), (-1.0 / hy, &below)]);
+            let left = xl.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
+            let right = xh.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
+            dvdx[ph] = Lin::comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
+        }
+        let dxy_s: Lin<4> = Lin::comb(&[(0.5, &dudy[0]), (0.5, &dvdx[0])]);
+        let dxy_f: Lin<4> = Lin::comb(&[(0.5, &dudy[1]), (0.5, &dvdx[1])]);
+        let at = |c: (usize, usize)| &cells[self.cell_index(c.0, c.1)];
+        let dxx: Lin<8> = self.corner_interp(f, g, |c| at(c).dxx[0]);
+        let dyy: Lin<8> = self.corner_interp(f, g, |c| at(c).dyy[0]);
+        let p: Lin<16> = self.corner_interp(f, g, |c| at(c).p);
+        let phi: Lin<4> = self.corner_interp(f, g, |c| self.cell_var(x, c, PHI));
+        let strain = self.strain_norm(&dxx, &dyy, &dxy_s);
+        let rho_nu = self.solid_viscosity(&strain, &p, frozen, recording);
+        let eta = self.fluid_viscosity(&phi, &strain, &p);
+        let tau_s = Lin::comb(&[(2.0, &Lin::<64>::mul(&rho_nu, &dxy_s))]);
+        let tau_f = Lin::comb(&[(2.0, &Lin::<64>::mul(&eta, &dxy_f))]);
+        CornerQ {
+            dudy,
+            dvdx,
+            tau_s,
+            tau_f,
+        }
+    }
+
+    /// ‖D^s‖ and the normal stresses of cell (i, j); needs the corners.
+    fn cell_stress(&self, x: &[f64], ws: &mut Workspace, i: usize, j: usize) {
+        let nx = self.grid.nx();
+        let ip = if self.grid.x.periodic() {
+            (i + 1) % nx
+        } else {
+            i + 1
+        };
+        let cs = [
+            self.corner_index(i, j),
+            self.corner_index(ip, j),
+            self.corner_index(i, j + 1),
+            self.corner_index(ip, j + 1),
+        ];
+        let mut dxy = [Lin::<16>::cst(0.0); 2];
+        for &c in &cs {
+            let q = &ws.corners[c];
+            for ph in 0..2 {
+                dxy[ph].add(0.125, &q.dudy[ph]).add(0.125, &q.dvdx[ph]);
+            }
+        }
+        let ci = self.cell_index(i, j);
+        let q = ws.cells[ci];
+        let strain = self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0]);
+        let mut frozen = ws.frozen_cells[ci];
+        let rho_nu = self.solid_viscosity(&strain, &q.p, &mut frozen, ws.recording);
+        ws.frozen_cells[ci] = frozen;
+        let phi = self.cell_var(x, (i, j), PHI);
+        let eta = self.fluid_viscosity(&phi, &strain, &q.p);
+        let dev = |dxx: &Lin<2>, dyy: &Lin<2>, k: [f64; 2]| -> Lin<4> {
+            Lin::comb(&[(k[0], dxx), (k[1], dyy)])
+        };
+        let out = &mut ws.cells[ci];
+        out.strain = strain;
+        for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
+            let ds = dev(&q.dxx[0], &q.dyy[0], k);
+            let df = dev(&q.dxx[1], &q.dyy[1], k);
+            out.tau_s[n] = Lin::comb(&[(2.0, &Lin::<64>::mul(&rho_nu, &ds))]);
+            out.tau_f[n] = Lin::comb(&[(2.0, &Lin::<64>::mul(&eta, &df))]);
+        }
+    }
+
+    /// Face geometry of x-face f in row j.
+    fn x_face(&self, f: usize, j: usize) -> Face {
+        let (lo, hi) = self.grid.x.neighbours(f);
+        let (lo, hi) = (lo.expect("interior face"), hi.expect("interior face"));
+        Face {
+            dir: Dir::X,
+            slot: self.layout.idx(f % self.grid.nx(), j, US),
+            lo: (lo, j),
+            hi: (hi, j),
+            h: self.grid.x.centre_distance(f),
+            w_lo: self.grid.x.width(lo),
+            w_hi: self.grid.x.width(hi),
+            t_width: self.grid.y.width(j),
+            corners: [self.corner_index(f, j), self.corner_index(f, j + 1)],
+        }
+    }
+
+    /// Face geometry of y-face g in column i.
+    fn y_face(&self, i: usize, g: usize) -> Face {
+        let nx = self.grid.nx();
+        let ip = if self.grid.x.periodic() {
+            (i + 1) % nx
+        } else {
+            i + 1
+        };
+        Face {
+            dir: Dir::Y,
+            slot: self.layout.idx(i, g - 1, VS),
+            lo: (i, g - 1),
+            hi: (i, g),
+            h: self.grid.y.centre_distance(g),
+            w_lo: self.grid.y.width(g - 1),
+            w_hi: self.grid.y.width(g),
+            t_width: self.grid.x.width(i),
+            corners: [self.corner_index(i, g), self.corner_index(ip, g)],
+        }
+    }
+
+    /// Content of a face control volume that weighs on the face, φ^w.
+    fn weight_content(&self, x: &[f64], face: &Face) -> Lin<4> {
+        let g = match face.dir {
+            Dir::X => self.gravity[0],
+            Dir::Y => self.gravity[1],
+        };
+        let phi =
+            |c: Option<(usize, usize)>| c.map_or(Lin::<1>::cst(0.0), |c| self.cell_var(x, c, PHI));
+        let min = |a: &Lin<1>, b: &Lin<1>| if a.v <= b.v { *a } else { *b };
+        let lo = phi(Some(face.lo));
+        let hi = phi(Some(face.hi));
+        let mut w = Lin::<4>::cst(0.0);
+        if g < 0.0 {
+            // Gravity towards -n: the upper half of a cell is capped by the cell above it.
+            let above_hi = phi(self.beyond(face.dir, face.hi, 1));
+            w.add(0.5 * face.w_lo, &min(&lo, &hi));
+            w.add(face.w_hi, &hi);
+            w.add(-0.5 * face.w_hi, &min(&hi, &above_hi));
+        } else if g > 0.0 {
+            let below_lo = phi(self.beyond(face.dir, face.lo, -1));
+            w.add(face.w_lo, &lo);
+            w.add(-0.5 * face.w_lo, &min(&lo, &below_lo));
+            w.add(0.5 * face.w_hi, &min(&hi, &lo));
+        } else {
+            w.add(0.5 * face.w_lo, &lo);
+            w.add(0.5 * face.w_hi, &hi);
+        }
+        Lin::comb(&[(2.0 / (face.w_lo + face.w_hi), &w)])
+    }
+
+    /// Tangential velocity of `phase` averaged onto a face (4 neighbours).
+    fn tangential_velocity(&self, x: &[f64], face: &Face, phase: usize) -> Lin<4> {
+        let mut out = Lin::cst(0.0);
+        match face.dir {
+            Dir::X => {
+                // v on the y-faces j, j+1 of the cells left and right of the x-face.
+                let j = face.lo.1;
+                for c in [face.lo.0, face.hi.0] {
+                    for g in [j, j + 1] {
+                        out.add(0.25, &self.v(x, c, g, phase));
+                    }
+                }
+            }
+            Dir::Y => {
+                let i = face.lo.0;
+                for row in [face.lo.1, face.hi.1] {
+                    for f in [i, i + 1] {
+                        out.add(0.25, &self.u(x, f, row, phase));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Emits the two momentum residuals of one face.
+    fn momentum<S: Sink>(
+        &self,
+        x: &[f64],
+        bdf: &Bdf,
+        ws: &Workspace,
+        face: &Face,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        let c = &self.closures;
+        let m = &c.material;
+        let (n_axis, g_n) = match face.dir {
+            Dir::X => (0, self.gravity[0]),
+            Dir::Y => (1, self.gravity[1]),
+        };
+        let lo = &ws.cells[self.cell_index(face.lo.0, face.lo.1)];
+        let hi = &ws.cells[self.cell_index(face.hi.0, face.hi.1)];
+        let phi_lo = self.cell_var(x, face.lo, PHI);
+        let phi_hi = self.cell_var(x, face.hi, PHI);
+        let phi_c: Lin<2> = Lin::comb(&[
+            (face.w_lo / (face.w_lo + face.w_hi), &phi_lo),
+            (face.w_hi / (face.w_lo + face.w_hi), &phi_hi),
+        ]);
+        let phi_w = self.weight_content(x, face);
+        let us = Lin::<1>::var(face.slot, x[face.slot]);
+        let uf = Lin::<1>::var(face.slot + 1, x[face.slot + 1]);
+        let slip_n: Lin<2> = Lin::comb(&[(1.0, &uf), (-1.0, &us)]);
+        let slip_t = {
+            let ts = self.tangential_velocity(x, face, 0);
+            let tf = self.tangential_velocity(x, face, 1);
+            tf.v - ts.v
+        };
+        let slip = (slip_n.v * slip_n.v + slip_t * slip_t).sqrt();
+        let drag = c.drag(phi_c.v, slip);
+        let mut beta = Lin::<4>::cst(drag.value + self.beta_floor);
+        beta.grad(drag.d_phi, &phi_c);
+        if slip > 0.0 {
+            beta.grad(drag.d_slip * slip_n.v / slip, &slip_n);
+        }
+        let drag_force = Lin::<8>::mul(&beta, &slip_n);
+        let dp: Lin<2> = Lin::comb(&[
+            (1.0 / face.h, &self.cell_var(x, face.hi, P)),
+            (-1.0 / face.h, &self.cell_var(x, face.lo, P)),
+        ]);
+        let dpp: Lin<8> = Lin::comb(&[(1.0 / face.h, &hi.p), (-1.0 / face.h, &lo.p)]);
+        let [c_lo, c_hi] = face.corners;
+        let (q_lo, q_hi) = (&ws.corners[c_lo], &ws.corners[c_hi]);
+        for phase in 0..2 {
+            let row = face.slot + phase;
+            let u = if phase == 0 { &us } else { &uf };
+            let fraction: Lin<2> = if phase == 0 {
+                phi_c
+            } else {
+                let mut f = Lin::cst(1.0);
+                f.add(-1.0, &phi_c);
+                f
+            };
+            let rho = if phase == 0 { m.rho_s } else { m.rho_f };
+            // Acceleration: BDF time derivative plus advection.
+            let mut accel = Lin::<16>::cst(bdf.hist[row]);
+            accel.add(bdf.c0, u);
+            let (dn, dt_lo, dt_hi) = match face.dir {
+                Dir::X => (
+                    Lin::<4>::comb(&[(0.5, &lo.dxx[phase]), (0.5, &hi.dxx[phase])]),
+                    q_lo.dudy[phase],
+                    q_hi.dudy[phase],
+                ),
+                Dir::Y => (
+                    Lin::<4>::comb(&[(0.5, &lo.dyy[phase]), (0.5, &hi.dyy[phase])]),
+                    q_lo.dvdx[phase],
+                    q_hi.dvdx[phase],
+                ),
+            };
+            let dt: Lin<4> = Lin::comb(&[(0.5, &dt_lo), (0.5, &dt_hi)]);
+            let tangential = self.tangential_velocity(x, face, phase);
+            accel.add(1.0, &Lin::<8>::mul(u, &dn));
+            accel.add(1.0, &Lin::<8>::mul(&tangential, &dt));
+            emit(r, sink, row, rho, &Lin::<32>::mul(&fraction, &accel));
+            // Pore pressure gradient, (φ or 1-φ) ∂_n p.
+            emit(r, sink, row, 1.0, &Lin::<8>::mul(&fraction, &dp));
+            // Stress divergence.
+            let (tau_lo, tau_hi, tau_c0, tau_c1) = if phase == 0 {
+                (
+                    &lo.tau_s[n_axis],
+                    &hi.tau_s[n_axis],
+                    &q_lo.tau_s,
+                    &q_hi.tau_s,
+                )
+            } else {
+                (
+                    &lo.tau_f[n_axis],
+                    &hi.tau_f[n_axis],
+                    &q_lo.tau_f,
+                    &q_hi.tau_f,
+                )
+            };
+            emit(r, sink, row, -1.0 / face.h, tau_hi);
+            emit(r, sink, row, 1.0 / face.h, tau_lo);
+            emit(r, sink, row, -1.0 / face.t_width, tau_c1);
+            emit(r, sink, row, 1.0 / face.t_width, tau_c0);
+            if phase == 0 {
+                emit(r, sink, row, -m.delta_rho() * g_n, &phi_w);
+                emit(r, sink, row, -1.0, &drag_force);
+                emit(r, sink, row, 1.0, &dpp);
+            } else {
+                emit(r, sink, row, 1.0, &drag_force);
+            }
+        }
+    }
+
+    /// Weight of the lower cell in the smoothed upwind donor at velocity `v`:
+    /// w = ½ (1 + tanh(v / v_ε)) and its derivative dw/dv. For |v| ≫ v_ε this
+    /// is first-order upwinding; the smoothing keeps the discrete equations
+    /// differentiable where a face velocity changes sign (a bed surface at
+    /// rest), which a sharp switch turns into a chattering sliding mode.
+    fn upwind_weight(&self, v: f64) -> (f64, f64) {
+        let t = (v / self.upwind_width).tanh();
+        (0.5 * (1.0 + t), 0.5 * (1.0 - t * t) / self.upwind_width)
+    }
+
+    /// Donor fraction and the solid and fluid volume fluxes through a face of
+    /// area `area` (per unit span).
+    fn fluxes(&self, x: &[f64], face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
+        let us = Lin::<1>::var(face.slot, x[face.slot]);
+        let uf = Lin::<1>::var(face.slot + 1, x[face.slot + 1]);
+        let phi_lo = self.cell_var(x, face.lo, PHI);
+        let phi_hi = self.cell_var(x, face.hi, PHI);
+        let (w, dw) = self.upwind_weight(us.v);
+        let mut phi = Lin::<4>::cst(w * phi_lo.v + (1.0 - w) * phi_hi.v);
+        phi.grad(w, &phi_lo)
+            .grad(1.0 - w, &phi_hi)
+            .grad(dw * (phi_lo.v - phi_hi.v), &us);
+        let mut one_minus = Lin::<4>::cst(1.0);
+        one_minus.add(-1.0, &phi);
+        let fs = Lin::comb(&[(area, &Lin::<8>::mul(&phi, &us))]);
+        let ff = Lin::comb(&[(area, &Lin::<8>::mul(&one_minus, &uf))]);
+        (fs, ff)
+    }
+
+    /// Emits the mass and mixture contributions of one face to its cells.
+    fn face_fluxes<S: Sink>(&self, x: &[f64], face: &Face, area: f64, r: &mut [f64], sink: &mut S) {
+        let (fs, ff) = self.fluxes(x, face, area);
+        let mut mix = fs;
+        mix.add(1.0, &ff);
+        for (cell, sign) in [(face.lo, 1.0), (face.hi, -1.0)] {
+            let vol = self.grid.volume(cell.0, cell.1);
+            emit(
+                r,
+                sink,
+                self.layout.idx(cell.0, cell.1, PHI),
+                sign / vol,
+                &fs,
+            );
+            if cell != self.p_ref_cell {
+                emit(
+                    r,
+                    sink,
+                    self.layout.idx(cell.0, cell.1, P),
+                    sign / vol,
+                    &mix,
+                );
+            }
+        }
+    }
+
+    /// Upwind advection u^s·∇q of φ_pl and p_ss at cell c.
+    fn advection(&self, x: &[f64], c: (usize, usize)) -> [Lin<32>; 2] {
+        let (i, j) = c;
+        let mut out = [Lin::cst(0.0), Lin::cst(0.0)];
+        for dir in [Dir::X, Dir::Y] {
+            let (u_lo, u_hi, h_lo, h_hi) = match dir {
+                Dir::X => (
+                    self.u(x, i, j, 0),
+                    self.u(x, i + 1, j, 0),
+                    self.grid.x.centre_distance(i),
+                    self.grid.x.centre_distance(i + 1),
+                ),
+                Dir::Y => (
+                    self.v(x, i, j, 0),
+                    self.v(x, i, j + 1, 0),
+                    self.grid.y.centre_distance(j),
+                    self.grid.y.centre_distance(j + 1),
+                ),
+            };
+            let vel: Lin<2> = Lin::comb(&[(0.5, &u_lo), (0.5, &u_hi)]);
+            // Smoothed upwind: w (q_c - q_{c-1})/h_lo + (1-w) (q_{c+1} - q_c)/h_hi.
+            let (w, dw) = self.upwind_weight(vel.v);
+            let below = self.beyond(dir, c, -1);
+            let above = self.beyond(dir, c, 1);
+            for (k, var) in [PHI_PL, P_SS].into_iter().enumerate() {
+                let own = self.cell_var(x, c, var);
+                let mut slope = Lin::<8>::cst(0.0);
+                if let Some(nb) = below {
+                    let other = self.cell_var(x, nb, var);
+                    let diff: Lin<2> = Lin::comb(&[(1.0 / h_lo, &own), (-1.0 / h_lo, &other)]);
+                    slope.add(w, &diff);
+                    slope.grad(dw * diff.v, &vel);
+                }
+                if let Some(nb) = above {
+                    let other = self.cell_var(x, nb, var);
+                    let diff: Lin<2> = Lin::comb(&[(1.0 / h_hi, &other), (-1.0 / h_hi, &own)]);
+                    slope.add(1.0 - w, &diff);
+                    slope.grad(-dw * diff.v, &vel);
+                }
+                out[k].add(1.0, &Lin::<16>::mul(&vel, &slope));
+            }
+        }
+        out
+    }
+
+    /// Assembles R(x) into `r` and ∂R/∂x into `sink`.
+    pub fn assemble<S: Sink>(
+        &self,
+        x: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        r.fill(0.0);
+        self.prepare(x, ws);
+        let (nx, ny) = (self.grid.nx(), self.grid.ny());
+        let c = &self.closures;
+        // Faces: momentum, and fluxes into the cells.
+        for j in 0..ny {
+            for f in 0..self.cx() {
+                if self.grid.x.is_wall(f) {
+                    continue;
+                }
+                let face = self.x_face(f, j);
+                self.momentum(x, bdf, ws, &face, r, sink);
+                self.face_fluxes(x, &face, self.grid.y.width(j), r, sink);
+            }
+        }
+        for g in 1..ny {
+            for i in 0..nx {
+                let face = self.y_face(i, g);
+                self.momentum(x, bdf, ws, &face, r, sink);
+                self.face_fluxes(x, &face, self.grid.x.width(i), r, sink);
+            }
+        }
+        // Cells: time derivatives, sources, advection, dummies, datum.
+        for j in 0..ny {
+            for i in 0..nx {
+                let cell = (i, j);
+                let q = &ws.cells[self.cell_index(i, j)];
+                for var in [PHI, PHI_PL, P_SS] {
+                    let k = self.layout.idx(i, j, var);
+                    r[k] += bdf.c0 * x[k] + bdf.hist[k];
+                    sink.add(k, k as u32, bdf.c0);
+                }
+                let phi = self.cell_var(x, cell, PHI);
+                let phi_pl = self.cell_var(x, cell, PHI_PL);
+                let p_ss = self.cell_var(x, cell, P_SS);
+                let adv = self.advection(x, cell);
+                emit(r, sink, self.layout.idx(i, j, PHI_PL), 1.0, &adv[0]);
+                emit(r, sink, self.layout.idx(i, j, P_SS), 1.0, &adv[1]);
+                if self.dilatancy {
+                    let s = c.plastic_source(phi.v, phi_pl.v, q.strain.v, q.p.v);
+                    let mut src = Lin::<40>::cst(s.value);
+                    src.grad(s.d_phi, &phi)
+                        .grad(s.d_phi_pl, &phi_pl)
+                        .grad(s.d_strain, &q.strain)
+                        .grad(s.d_p, &q.p);
+                    emit(r, sink, self.layout.idx(i, j, PHI_PL), -1.0, &src);
+                }
+                let s = c.shear_pressure_source(phi.v, q.strain.v, p_ss.v);
+                let mut src = Lin::<40>::cst(s.value);
+                src.grad(s.d_phi, &phi)
+                    .grad(s.d_strain, &q.strain)
+                    .grad(s.d_p_ss, &p_ss);
+                emit(r, sink, self.layout.idx(i, j, P_SS), -1.0, &src);
+                if cell == self.p_ref_cell {
+                    let k = self.layout.idx(i, j, P);
+                    r[k] += x[k];
+                    sink.add(k, k as u32, 1.0);
+                }
+                for var in [US, UF, VS, VF] {
+                    if self.layout.is_dummy(i, j, var) {
+                        let k = self.layout.idx(i, j, var);
+                        r[k] += x[k];
+                        sink.add(k, k as u32, 1.0);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Number of unknowns.
+    pub fn len(&self) -> usize {
+        self.layout.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.layout.is_empty()
+    }
+
+    /// Slots that carry an independent time derivative (for the BDF history).
+    pub fn has_time_derivative(var: usize) -> bool {
+        var != P
+    }
+
+    /// NV re-exported for callers that size per-unknown arrays.
+    pub const NV: usize = NV;
+}

@@ -1,0 +1,245 @@
+//! Initial states: the settling suspension and the static equilibrium bed.
+//!
+//! The paper lets a suspension settle for ~200 s at θ = 0 with φ_pl frozen.
+//! The settled bed is a static equilibrium of the discrete equations,
+//! u = 0, p = 0, p_ss = 0 and, at every interior y-face,
+//!   P_below = P_above + Δρ |g| cos θ W,
+//! where W is the weight content of the face (docs/NUMERICS.md §3) and
+//! P = max(p_c(φ, φ_pl), P_min). [`static_bed`] solves this directly by
+//! shooting down from the bed surface; [`bed_for_phi0`] finds the φ_pl,0
+//! that gives a target depth-averaged φ0 (φ0 is increasing in φ_pl,0).
+
+use super::layout::{Layout, PHI, PHI_PL};
+use crate::closures::Closures;
+use crate::mesh::Grid;
+
+/// The paper's initial suspension: φ(y) = φs ½ [1 + tanh((y_s - y)/w)],
+/// scaled so that the discrete grain volume Σ φ Δy equals `grain_volume`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Suspension {
+    pub phi: f64,
+    pub height: f64,
+    pub edge: f64,
+}
+
+impl Suspension {
+    /// SedFoam's tutorial profile (SEDFOAM.md §3.3).
+    pub const MONTELLA2021: Suspension = Suspension {
+        phi: 0.552,
+        height: 0.005522,
+        edge: 0.0005,
+    };
+
+    /// φ per cell row of `grid`.
+    pub fn profile(&self, grid: &Grid, grain_volume: f64) -> Vec<f64> {
+        let ny = grid.ny();
+        let raw: Vec<f64> = (0..ny)
+            .map(|j| {
+                let y = grid.y.centre(j);
+                self.phi * 0.5 * (1.0 + ((self.height - y) / self.edge).tanh())
+            })
+            .collect();
+        let total: f64 = (0..ny).map(|j| raw[j] * grid.y.width(j)).sum();
+        raw.iter().map(|p| p * grain_volume / total).collect()
+    }
+}
+
+/// A state with the given φ rows, uniform φ_pl, and everything else zero.
+pub fn state_from_rows(layout: &Layout, phi_rows: &[f64], phi_pl: f64) -> Vec<f64> {
+    let mut x = vec![0.0; layout.len()];
+    for j in 0..layout.ny {
+        for i in 0..layout.nx {
+            x[layout.idx(i, j, PHI)] = phi_rows[j];
+            x[layout.idx(i, j, PHI_PL)] = phi_pl;
+        }
+    }
+    x
+}
+
+/// Solves P(φ_lo) = P_hi + load(φ_lo) for the cell below a face, where
+/// `load` is affine and nondecreasing. P is convex increasing above φ_pl,
+/// so the root above φ_pl is unique; bisection brackets it.
+fn solve_below(c: &Closures, phi_pl: f64, target: impl Fn(f64) -> f64) -> f64 {
+    let p_of = |phi: f64| (c.contact_pressure(phi, phi_pl).value).max(c.p_min);
+    let f = |phi: f64| p_of(phi) - target(phi);
+    let mut lo = phi_pl;
+    let mut hi = c.contact.phi_rcp;
+    if f(lo) >= 0.0 {
+        return lo;
+    }
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-16 {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The discrete static profile with the top non-empty cell at `s`: cell
+/// floor(s) holds φ_pl (s - floor(s)), cells above are empty.
+fn shoot(grid: &Grid, c: &Closures, phi_pl: f64, g_normal: f64, s: f64) -> Vec<f64> {
+    let ny = grid.ny();
+    let mut phi = vec![0.0; ny];
+    let top = (s.floor() as usize).min(ny - 1);
+    phi[top] = phi_pl * (s - top as f64).clamp(0.0, 1.0);
+    let rho_g = c.material.delta_rho() * g_normal;
+    let p_of = |phi: f64| (c.contact_pressure(phi, phi_pl).value).max(c.p_min);
+    let mut p_hi = p_of(phi[top]);
+    for lo in (0..top).rev() {
+        let hi = lo + 1;
+        let above = if hi + 1 < ny { phi[hi + 1] } else { 0.0 };
+        let (w_lo, w_hi) = (grid.y.width(lo), grid.y.width(hi));
+        let phi_hi = phi[hi];
+        let fixed = w_hi * phi_hi - 0.5 * w_hi * phi_hi.min(above);
+        let load = |x: f64| rho_g * (0.5 * w_lo * x.min(phi_hi) + fixed);
+        let phi_lo = solve_below(c, phi_pl, |x| p_hi + load(x));
+        phi[lo] = phi_lo;
+        p_hi = p_of(phi_lo);
+    }
+    phi
+}
+
+/// The static equilibrium bed of grain volume `grain_volume` [m] with
+/// uniform φ_pl at bed-normal gravity `g_normal` = |g| cos θ.
+pub fn static_bed(
+    grid: &Grid,
+    c: &Closures,
+    phi_pl: f64,
+    grain_volume: f64,
+    g_normal: f64,
+) -> Vec<f64> {
+    let ny = grid.ny();
+    let mass = |phi: &[f64]| (0..ny).map(|j| phi[j] * grid.y.width(j)).sum::<f64>();
+    let (mut lo, mut hi) = (0.0, ny as f64 - 1e-9);
+    let mut best = shoot(grid, c, phi_pl, g_normal, hi);
+    assert!(
+        mass(&best) >= grain_volume,
+        "grain volume exceeds what the column can hold"
+    );
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        let phi = shoot(grid, c, phi_pl, g_normal, mid);
+        if mass(&phi) < grain_volume {
+            lo = mid;
+        } else {
+            hi = mid;
+            best = phi;
+        }
+        if hi - lo < 1e-13 {
+            break;
+        }
+    }
+    // Remove the last bisection residual from the partly filled top cell so
+    // the grain volume is exact.
+    let top = (0..ny).rev().find(|&j| best[j] > 0.0).unwrap_or(0);
+    let excess = mass(&best) - grain_volume;
+    best[top] -= excess / grid.y.width(top);
+    best
+}
+
+/// Bed height h (top face of the highest cell with φ > φ_top) and the
+/// depth-averaged φ over [0, h], eq. (2.19).
+pub fn bed_height_and_phi(grid: &Grid, phi: &[f64], phi_top: f64) -> (f64, f64) {
+    let Some(top) = (0..grid.ny()).rev().find(|&j| phi[j] > phi_top) else {
+        return (0.0, 0.0);
+    };
+    let h = grid.y.face(top + 1);
+    let m: f64 = (0..=top).map(|j| phi[j] * grid.y.width(j)).sum();
+    (h, m / h)
+}
+
+/// Finds φ_pl,0 in [lo, hi] whose static bed has depth-averaged φ0 = target.
+/// Returns `None` if the target is outside the reachable range.
+pub fn bed_for_phi0(
+    grid: &Grid,
+    c: &Closures,
+    target_phi0: f64,
+    grain_volume: f64,
+    g_normal: f64,
+    phi_top: f64,
+    (lo, hi): (f64, f64),
+) -> Result<(f64, Vec<f64>), (f64, f64)> {
+    let phi0_of = |phi_pl: f64| {
+        let phi = static_bed(grid, c, phi_pl, grain_volume, g_normal);
+        (bed_height_and_phi(grid, &phi, phi_top).1, phi)
+    };
+    let (f_lo, _) = phi0_of(lo);
+    let (f_hi, _) = phi0_of(hi);
+    if !(f_lo..=f_hi).contains(&target_phi0) {
+        return Err((f_lo, f_hi));
+    }
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..60 {
+        let mid = 0.5 * (a + b);
+        if phi0_of(mid).0 < target_phi0 {
+            a = mid;
+        } else {
+            b = mid;
+        }
+        if b - a < 1e-12 {
+            break;
+        }
+    }
+    let phi_pl = 0.5 * (a + b);
+    Ok((phi_pl, phi0_of(phi_pl).1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn suspension_holds_the_grain_volume() {
+        let grid = Grid::column(250, 0.03, 1.0, 3e-4);
+        let phi = Suspension::MONTELLA2021.profile(&grid, 3.05e-3);
+        let m: f64 = (0..250).map(|j| phi[j] * grid.y.width(j)).sum();
+        assert!((m - 3.05e-3).abs() < 1e-15);
+        assert!((phi[0] - 0.552).abs() < 2e-3);
+    }
+
+    /// SedFoam's own 250-cell deposits, measured on this kind of machine
+    /// (reference/data/sedfoam_runs/summary.csv): (φ_pl,0, φ0, h0).
+    const SEDFOAM_DEPOSITS: [(f64, f64, f64); 2] =
+        [(0.575, 0.59091, 5.04e-3), (0.516, 0.56217, 4.92e-3)];
+
+    #[test]
+    fn static_bed_matches_sedfoam_deposits() {
+        let grid = Grid::column(250, 0.03, 1.0, 3e-4);
+        let c = Closures::montella2021();
+        for (phi_pl, phi0_ref, h0_ref) in SEDFOAM_DEPOSITS {
+            let phi = static_bed(&grid, &c, phi_pl, 3.05e-3, 9.81);
+            let (h, phi0) = bed_height_and_phi(&grid, &phi, 0.55);
+            assert!((phi0 - phi0_ref).abs() < 5e-4, "phi0 {phi0} vs {phi0_ref}");
+            // The bed surface is known to ±1 cell (0.12 mm): partly filled
+            // cells are held differently in the two codes.
+            assert!((h - h0_ref).abs() < 1.5 * 0.12e-3, "h0 {h} vs {h0_ref}");
+            let m: f64 = (0..250).map(|j| phi[j] * grid.y.width(j)).sum();
+            assert!((m - 3.05e-3).abs() < 1e-17);
+        }
+        // SEDFOAM.md §5.3: bottom φ 0.5936 for φ_pl,0 = 0.575.
+        let phi = static_bed(&grid, &c, 0.575, 3.05e-3, 9.81);
+        assert!((phi[0] - 0.5936).abs() < 2e-4, "bottom {}", phi[0]);
+    }
+
+    #[test]
+    fn phi0_inversion_recovers_sedfoam_plastic_fractions() {
+        let grid = Grid::column(250, 0.03, 1.0, 3e-4);
+        let c = Closures::montella2021();
+        for (phi_pl, phi0, _) in SEDFOAM_DEPOSITS {
+            let (found, phi) =
+                bed_for_phi0(&grid, &c, phi0, 3.05e-3, 9.81, 0.55, (0.48, 0.585)).unwrap();
+            assert!(
+                (found - phi_pl).abs() < 1.5e-3,
+                "phi0 {phi0}: phi_pl {found} vs {phi_pl}"
+            );
+            let (_, got) = bed_height_and_phi(&grid, &phi, 0.55);
+            assert!((got - phi0).abs() < 1e-9);
+        }
+    }
+}

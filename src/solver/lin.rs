@@ -1,0 +1,128 @@
+//! A value with its gradient with respect to a few unknowns.
+//!
+//! The residual and its Jacobian are assembled by the same code: every
+//! discrete quantity is a `Lin`, a value plus a short list of
+//! (unknown index, partial derivative) pairs. Closures return plain partials;
+//! the chain rule is applied here with [`Lin::grad`]. Duplicate indices are
+//! allowed and summed when the Jacobian is scattered. `N` is the capacity; it
+//! is sized per quantity and overflowing it is a programming error.
+
+#[derive(Clone, Copy, Debug)]
+pub struct Lin<const N: usize> {
+    /// The value.
+    pub v: f64,
+    len: usize,
+    idx: [u32; N],
+    d: [f64; N],
+}
+
+impl<const N: usize> Lin<N> {
+    /// A constant (no dependence on the unknowns).
+    #[inline]
+    pub fn cst(v: f64) -> Self {
+        Lin {
+            v,
+            len: 0,
+            idx: [0; N],
+            d: [0.0; N],
+        }
+    }
+
+    /// An unknown itself: value `v`, derivative 1 with respect to unknown `idx`.
+    #[inline]
+    pub fn var(idx: usize, v: f64) -> Self {
+        let mut x = Lin::cst(v);
+        x.push(idx as u32, 1.0);
+        x
+    }
+
+    #[inline]
+    fn push(&mut self, idx: u32, d: f64) {
+        assert!(self.len < N, "Lin<{N}> capacity exceeded");
+        self.idx[self.len] = idx;
+        self.d[self.len] = d;
+        self.len += 1;
+    }
+
+    /// self += a x (value and gradient).
+    #[inline]
+    pub fn add<const M: usize>(&mut self, a: f64, x: &Lin<M>) -> &mut Self {
+        self.v += a * x.v;
+        self.grad(a, x)
+    }
+
+    /// Adds a times the gradient of x, leaving the value: the chain rule
+    /// step for y = f(x, ...) with ∂f/∂x = a.
+    #[inline]
+    pub fn grad<const M: usize>(&mut self, a: f64, x: &Lin<M>) -> &mut Self {
+        if a != 0.0 {
+            for k in 0..x.len {
+                self.push(x.idx[k], a * x.d[k]);
+            }
+        }
+        self
+    }
+
+    /// The product x y.
+    #[inline]
+    pub fn mul<const A: usize, const B: usize>(x: &Lin<A>, y: &Lin<B>) -> Self {
+        let mut out = Lin::cst(x.v * y.v);
+        out.grad(y.v, x).grad(x.v, y);
+        out
+    }
+
+    /// A linear combination Σ a_k x_k of same-capacity quantities.
+    #[inline]
+    pub fn comb<const M: usize>(terms: &[(f64, &Lin<M>)]) -> Self {
+        let mut out = Lin::cst(0.0);
+        for (a, x) in terms {
+            out.add(*a, *x);
+        }
+        out
+    }
+
+    /// The (index, derivative) pairs.
+    pub fn terms(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
+        (0..self.len).map(move |k| (self.idx[k], self.d[k]))
+    }
+}
+
+/// Receives Jacobian entries J[row][col] += value.
+pub trait Sink {
+    fn add(&mut self, row: usize, col: u32, value: f64);
+}
+
+/// A sink that discards the Jacobian (residual-only evaluation).
+pub struct NoJacobian;
+
+impl Sink for NoJacobian {
+    #[inline]
+    fn add(&mut self, _row: usize, _col: u32, _value: f64) {}
+}
+
+/// Adds `a x` to residual row `row` and its gradient to the Jacobian.
+#[inline]
+pub fn emit<const N: usize>(r: &mut [f64], sink: &mut impl Sink, row: usize, a: f64, x: &Lin<N>) {
+    r[row] += a * x.v;
+    for (col, d) in x.terms() {
+        sink.add(row, col, a * d);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn product_rule_and_combination() {
+        let x = Lin::<4>::var(0, 2.0);
+        let y = Lin::<4>::var(1, 3.0);
+        let p = Lin::<8>::mul(&x, &y);
+        assert_eq!(p.v, 6.0);
+        let g: Vec<_> = p.terms().collect();
+        assert_eq!(g, vec![(0, 3.0), (1, 2.0)]);
+        let c = Lin::<8>::comb(&[(2.0, &x), (-1.0, &y)]);
+        assert_eq!(c.v, 1.0);
+        assert_eq!(c.terms().collect::<Vec<_>>(), vec![(0, 2.0), (1, -1.0)]);
+    }
+}

@@ -1,0 +1,534 @@
+//! Variable-step BDF2 with Newton iterations and local error control.
+//!
+//! Step n → n+1 of size h with ω = h / h_prev solves, fully implicitly,
+//!   c0 x_{n+1} + hist = F(x_{n+1}),
+//!   c0 = (1+2ω)/((1+ω) h),  hist = [-(1+ω) x_n + ω²/(1+ω) x_{n-1}] / h,
+//! (backward Euler c0 = 1/h, hist = -x_n/h on the first step of a stage).
+//! Newton starts from the polynomial extrapolation x^P of the last three
+//! states; the local error is estimated from the predictor–corrector
+//! difference (Milne's device, derived in docs/NUMERICS.md §5):
+//!   e ≈ A/(A+H) (x - x^P),  A = h(1+ω)/(1+2ω),  H = h + h_prev + h_prev2,
+//! measured in a weighted RMS norm, and the next step is
+//! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
+
+use super::discretisation::{Bdf, Discretisation, Workspace};
+use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::lin::NoJacobian;
+use crate::linalg::{BlockTridiag, LinearError, LinearSolver, SparseLu};
+
+/// Accuracy and robustness settings of the integrator.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepperOptions {
+    /// Relative tolerance; absolute tolerances are `tolerance × scale`.
+    pub tolerance: f64,
+    /// Absolute scales per slot: φ, p, φ_pl, p_ss, u^s_x, u^f_x, u^s_y, u^f_y.
+    pub scales: [f64; NV],
+    /// Newton converges when the weighted RMS update is below this fraction
+    /// of the step tolerance.
+    pub newton_fraction: f64,
+    pub newton_max_iter: usize,
+    /// Smallest step before the run is declared failed [s].
+    pub dt_min: f64,
+    /// Largest step [s].
+    pub dt_max: f64,
+    /// First step of a stage [s].
+    pub dt_initial: f64,
+    /// Largest growth ratio h_{n+1}/h_n (BDF2 is zero-stable below 1+√2).
+    pub max_ratio: f64,
+}
+
+impl Default for StepperOptions {
+    fn default() -> Self {
+        StepperOptions {
+            tolerance: 1e-4,
+            scales: [1e-3, 1.0, 1e-3, 1.0, 1e-5, 1e-5, 1e-6, 1e-6],
+            newton_fraction: 0.01,
+            newton_max_iter: 12,
+            dt_min: 1e-9,
+            dt_max: 2.0,
+            dt_initial: 1e-4,
+            max_ratio: 2.0,
+        }
+    }
+}
+
+/// Backtracking halvings before a Newton update is declared failed.
+const LINE_SEARCH_HALVINGS: usize = 8;
+
+/// Row-equilibrated residual norm, the line-search merit function.
+fn merit(r: &[f64], scale: &[f64]) -> f64 {
+    r.iter()
+        .zip(scale)
+        .map(|(a, s)| (a * s) * (a * s))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Counters for reports and budgets.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub steps: usize,
+    pub rejected_error: usize,
+    pub rejected_newton: usize,
+    pub newton_iterations: usize,
+    pub jacobians: usize,
+}
+
+/// Why a step could not be taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    #[error("time step fell below {dt_min:e} s at t = {t} s (last failure: {reason})")]
+    StepCollapse { t: f64, dt_min: f64, reason: String },
+    #[error("non-finite {field} in cell ({i}, {j}) at t = {t} s")]
+    NonFinite {
+        field: &'static str,
+        i: usize,
+        j: usize,
+        t: f64,
+    },
+    #[error("linear solver failed at t = {t} s: {source}")]
+    Linear { t: f64, source: LinearError },
+}
+
+enum Attempt {
+    Accepted { error: f64 },
+    Rejected { error: f64 },
+    NewtonFailed(String),
+}
+
+/// Integrates one stage of the model in time.
+pub struct Stepper {
+    pub disc: Discretisation,
+    pub opts: StepperOptions,
+    ws: Workspace,
+    solver: LinearSolver,
+    /// Time of `x`.
+    pub t: f64,
+    /// Current state x_n.
+    pub x: Vec<f64>,
+    prev: Vec<f64>,
+    prev2: Vec<f64>,
+    h_prev: f64,
+    h_prev2: f64,
+    /// Number of valid states in (x, prev, prev2).
+    history: usize,
+    /// Proposed next step.
+    pub dt: f64,
+    bdf: Bdf,
+    trial: Vec<f64>,
+    cand: Vec<f64>,
+    pred: Vec<f64>,
+    r_cand: Vec<f64>,
+    row_scale: Vec<f64>,
+    r: Vec<f64>,
+    delta: Vec<f64>,
+    weights: Vec<f64>,
+    error_mask: Vec<bool>,
+    pub stats: Stats,
+}
+
+impl Stepper {
+    pub fn new(disc: Discretisation, opts: StepperOptions, t: f64, x: Vec<f64>) -> Stepper {
+        let n = disc.len();
+        assert_eq!(x.len(), n);
+        let solver = if disc.grid.is_column() && std::env::var_os("DILATANT_SPARSE").is_none() {
+            LinearSolver::Column(Box::new(BlockTridiag::new(disc.grid.ny())))
+        } else {
+            LinearSolver::Sparse(SparseLu::new(n))
+        };
+        let layout = disc.layout;
+        let error_mask = (0..n)
+            .map(|k| {
+                let (i, j, var) = layout.locate(k);
+                !layout.is_dummy(i, j, var)
+            })
+            .collect();
+        let dt = opts.dt_initial;
+        Stepper {
+            ws: Workspace::new(&disc.grid),
+            solver,
+            t,
+            prev: x.clone(),
+            prev2: x.clone(),
+            trial: x.clone(),
+            cand: x.clone(),
+            pred: x.clone(),
+            r_cand: vec![0.0; n],
+            row_scale: vec![1.0; n],
+            x,
+            h_prev: 0.0,
+            h_prev2: 0.0,
+            history: 1,
+            dt,
+            bdf: Bdf {
+                c0: 0.0,
+                hist: vec![0.0; n],
+            },
+            r: vec![0.0; n],
+            delta: vec![0.0; n],
+            weights: vec![0.0; n],
+            error_mask,
+            stats: Stats::default(),
+            disc,
+            opts,
+        }
+    }
+
+    /// Replaces the discretisation (e.g. at the tilt) keeping the state, and
+    /// restarts the multistep history with a first-order step of `dt`.
+    pub fn restart(&mut self, disc: Discretisation, dt: f64) {
+        assert_eq!(disc.len(), self.x.len());
+        self.disc = disc;
+        self.history = 1;
+        self.dt = dt;
+    }
+
+    /// Error weights w_k = tol (scale_k + |x_k|), with φ and φ_pl absolute
+    /// only. Solid velocities are weighted by the local solid content (a
+    /// velocity of a phase that is absent carries no information), and φ_pl
+    /// is ignored in cells without contacts (φ < φ_pl before and after the
+    /// step), where it has no effect on the contact pressure.
+    fn update_weights(&mut self) {
+        let l = self.disc.layout;
+        let tol = self.opts.tolerance;
+        for k in 0..self.x.len() {
+            let (i, j, var) = l.locate(k);
+            let mag = self.x[k].abs().max(self.trial[k].abs());
+            let mut w = match var {
+                PHI | PHI_PL => tol * self.opts.scales[var],
+                _ => tol * (self.opts.scales[var] + mag),
+            };
+            if var == PHI_PL {
+                let phi = l.idx(i, j, PHI);
+                if self.x[phi] < self.x[k] && self.trial[phi] < self.trial[k] {
+                    w = f64::INFINITY;
+                }
+            }
+            if var == US || var == VS {
+                let phi = if var == US {
+                    self.x[l.idx(i, j, PHI)]
+                } else {
+                    let above = if j + 1 < l.ny {
+                        self.x[l.idx(i, j + 1, PHI)]
+                    } else {
+                        0.0
+                    };
+                    0.5 * (self.x[l.idx(i, j, PHI)] + above)
+                };
+                w /= (phi / 0.5).clamp(1e-12, 1.0);
+            }
+            self.weights[k] = w;
+        }
+    }
+
+    fn wrms(&self, v: &[f64]) -> f64 {
+        let mut s = 0.0;
+        let mut n = 0usize;
+        for k in 0..v.len() {
+            if self.error_mask[k] {
+                let e = v[k] / self.weights[k];
+                s += e * e;
+                n += 1;
+            }
+        }
+        (s / n.max(1) as f64).sqrt()
+    }
+
+    fn set_bdf(&mut self, h: f64) {
+        let n = self.x.len();
+        if self.history >= 2 {
+            let w = h / self.h_prev;
+            self.bdf.c0 = (1.0 + 2.0 * w) / ((1.0 + w) * h);
+            let a1 = -(1.0 + w) / h;
+            let a2 = w * w / ((1.0 + w) * h);
+            for k in 0..n {
+                self.bdf.hist[k] = a1 * self.x[k] + a2 * self.prev[k];
+            }
+        } else {
+            self.bdf.c0 = 1.0 / h;
+            for k in 0..n {
+                self.bdf.hist[k] = -self.x[k] / h;
+            }
+        }
+    }
+
+    /// Polynomial extrapolation of the last states to t + h.
+    fn predict(&mut self, h: f64) {
+        let n = self.x.len();
+        match self.history {
+            1 => self.pred.copy_from_slice(&self.x),
+            2 => {
+                let s = h / self.h_prev;
+                for k in 0..n {
+                    self.pred[k] = self.x[k] + s * (self.x[k] - self.prev[k]);
+                }
+            }
+            _ => {
+                // Lagrange through (t_n, t_{n-1}, t_{n-2}) evaluated at t_n + h.
+                let (t0, t1, t2) = (0.0, -self.h_prev, -self.h_prev - self.h_prev2);
+                let l0 = (h - t1) * (h - t2) / ((t0 - t1) * (t0 - t2));
+                let l1 = (h - t0) * (h - t2) / ((t1 - t0) * (t1 - t2));
+                let l2 = (h - t0) * (h - t1) / ((t2 - t0) * (t2 - t1));
+                for k in 0..n {
+                    self.pred[k] = l0 * self.x[k] + l1 * self.prev[k] + l2 * self.prev2[k];
+                }
+            }
+        }
+        // Pressure is algebraic; velocities too in practice: extrapolation
+        // of them is still the best Newton guess.
+    }
+
+    /// Newton iterations from the predictor; leaves the solution in `trial`.
+    ///
+    /// Each update is globalised by backtracking on the row-equilibrated
+    /// residual norm (Armijo condition), so that the sign-like frictional
+    /// stress at a bed surface cannot make the iterates cycle.
+    fn newton(&mut self) -> Result<(), String> {
+        self.trial.copy_from_slice(&self.pred);
+        let phi_max = self.disc.closures.contact.phi_rcp;
+        self.solver.clear();
+        self.disc.assemble(
+            &self.trial,
+            &self.bdf,
+            &mut self.ws,
+            &mut self.r,
+            &mut self.solver,
+        );
+        self.stats.jacobians += 1;
+        for it in 0..self.opts.newton_max_iter {
+            self.stats.newton_iterations += 1;
+            for (d, r) in self.delta.iter_mut().zip(&self.r) {
+                *d = -r;
+            }
+            self.solver
+                .solve(&mut self.delta)
+                .map_err(|e| e.to_string())?;
+            self.row_scale.copy_from_slice(self.solver.row_scale());
+            let merit0 = merit(&self.r, &self.row_scale);
+            // Keep φ below random close packing.
+            let mut lambda = 1.0f64;
+            for k in (PHI..self.x.len()).step_by(NV) {
+                let next = self.trial[k] + self.delta[k];
+                if next >= phi_max {
+                    let room = 0.5 * (phi_max - self.trial[k]);
+                    lambda = lambda.min(room / self.delta[k]);
+                }
+            }
+            self.update_weights();
+            let size = self.wrms(&self.delta);
+            if !size.is_finite() {
+                return Err("non-finite Newton update".into());
+            }
+            self.debug_newton(it, size, lambda);
+            if lambda == 1.0 && size <= self.opts.newton_fraction {
+                for (x, d) in self.trial.iter_mut().zip(&self.delta) {
+                    *x += d;
+                }
+                return Ok(());
+            }
+            let mut accepted = false;
+            for _ in 0..LINE_SEARCH_HALVINGS {
+                for k in 0..self.trial.len() {
+                    self.cand[k] = self.trial[k] + lambda * self.delta[k];
+                }
+                self.solver.clear();
+                self.disc.assemble(
+                    &self.cand,
+                    &self.bdf,
+                    &mut self.ws,
+                    &mut self.r_cand,
+                    &mut self.solver,
+                );
+                self.stats.jacobians += 1;
+                let m = merit(&self.r_cand, &self.row_scale);
+                if m.is_finite() && m <= (1.0 - 1e-4 * lambda) * merit0 {
+                    accepted = true;
+                    break;
+                }
+                lambda *= 0.5;
+            }
+            if !accepted {
+                return Err(format!("line search failed at Newton iteration {it}"));
+            }
+            std::mem::swap(&mut self.trial, &mut self.cand);
+            std::mem::swap(&mut self.r, &mut self.r_cand);
+        }
+        Err(format!(
+            "Newton did not converge in {} iterations",
+            self.opts.newton_max_iter
+        ))
+    }
+
+    /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
+    fn debug_newton(&self, it: usize, size: f64, lambda: f64) {
+        let Some(t0) = std::env::var("DILATANT_DEBUG_NEWTON")
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+        else {
+            return;
+        };
+        if self.t < t0 {
+            return;
+        }
+        let l = self.disc.layout;
+        let (mut worst, mut at) = (0.0f64, 0usize);
+        for k in 0..self.delta.len() {
+            let e = (self.delta[k] / self.weights[k]).abs();
+            if e > worst {
+                worst = e;
+                at = k;
+            }
+        }
+        let (i, j, var) = l.locate(at);
+        eprintln!(
+            "  newton it {it} |d|={size:.3e} lambda={lambda} worst {} ({i},{j}) d={:.3e} x={:.3e} merit={:.3e}",
+            super::layout::NAMES[var],
+            self.delta[at],
+            self.trial[at],
+            merit(&self.r, &self.row_scale)
+        );
+    }
+
+    /// The SedFoam clips after a step: φ_pl in its range, p_ss ≥ 0.
+    fn clip(&mut self) {
+        let dil = self.disc.closures.dilatancy;
+        let n = self.trial.len();
+        for k in (0..n).step_by(NV) {
+            if self.disc.dilatancy {
+                self.trial[k + PHI_PL] = dil.clip_phi_pl(self.trial[k + PHI_PL]);
+            }
+            self.trial[k + P_SS] = self.trial[k + P_SS].max(0.0);
+        }
+    }
+
+    fn attempt(&mut self, h: f64) -> Attempt {
+        self.set_bdf(h);
+        self.predict(h);
+        self.disc.freeze_viscosity(&self.pred, &mut self.ws);
+        if let Err(e) = self.newton() {
+            return Attempt::NewtonFailed(e);
+        }
+        self.clip();
+        if self.history == 1 {
+            return Attempt::Accepted { error: 0.0 };
+        }
+        let factor = if self.history >= 3 {
+            let w = h / self.h_prev;
+            let a = h * (1.0 + w) / (1.0 + 2.0 * w);
+            let big_h = h + self.h_prev + self.h_prev2;
+            a / (a + big_h)
+        } else {
+            h / (2.0 * h + self.h_prev)
+        };
+        for k in 0..self.x.len() {
+            self.delta[k] = factor * (self.trial[k] - self.pred[k]);
+        }
+        self.update_weights();
+        let error = self.wrms(&self.delta);
+        if std::env::var_os("DILATANT_DEBUG_ERROR").is_some() {
+            let l = self.disc.layout;
+            let (mut worst, mut at) = (0.0f64, 0usize);
+            for k in 0..self.delta.len() {
+                let e = (self.delta[k] / self.weights[k]).abs();
+                if self.error_mask[k] && e > worst {
+                    worst = e;
+                    at = k;
+                }
+            }
+            let (i, j, var) = l.locate(at);
+            eprintln!(
+                "t {:.4} h {h:.3e} err {error:.3e} worst {} ({i},{j}) e={:.3e} x={:.4e}",
+                self.t,
+                super::layout::NAMES[var],
+                self.delta[at],
+                self.trial[at]
+            );
+        }
+        if error <= 1.0 {
+            Attempt::Accepted { error }
+        } else {
+            Attempt::Rejected { error }
+        }
+    }
+
+    /// Takes one accepted step of at most `h_limit`; returns the step taken.
+    pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
+        let mut h = self.dt.min(h_limit).min(self.opts.dt_max);
+        loop {
+            if h < self.opts.dt_min {
+                return Err(StepError::StepCollapse {
+                    t: self.t,
+                    dt_min: self.opts.dt_min,
+                    reason: "repeated rejections".into(),
+                });
+            }
+            match self.attempt(h) {
+                Attempt::Accepted { error } => {
+                    self.check_finite()?;
+                    std::mem::swap(&mut self.prev2, &mut self.prev);
+                    std::mem::swap(&mut self.prev, &mut self.x);
+                    self.x.copy_from_slice(&self.trial);
+                    self.h_prev2 = self.h_prev;
+                    self.h_prev = h;
+                    self.t += h;
+                    self.history = (self.history + 1).min(3);
+                    self.stats.steps += 1;
+                    let growth = if error > 0.0 {
+                        (0.9 * error.powf(-1.0 / 3.0)).clamp(0.2, self.opts.max_ratio)
+                    } else {
+                        self.opts.max_ratio
+                    };
+                    self.dt = (h * growth).min(self.opts.dt_max);
+                    return Ok(h);
+                }
+                Attempt::Rejected { error } => {
+                    self.stats.rejected_error += 1;
+                    h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
+                }
+                Attempt::NewtonFailed(reason) => {
+                    self.stats.rejected_newton += 1;
+                    h *= 0.25;
+                    if h < self.opts.dt_min {
+                        return Err(StepError::StepCollapse {
+                            t: self.t,
+                            dt_min: self.opts.dt_min,
+                            reason,
+                        });
+                    }
+                }
+            }
+        }
+    }
+
+    fn check_finite(&self) -> Result<(), StepError> {
+        let l = self.disc.layout;
+        for (k, v) in self.trial.iter().enumerate() {
+            if !v.is_finite() {
+                let (i, j, var) = l.locate(k);
+                return Err(StepError::NonFinite {
+                    field: super::layout::NAMES[var],
+                    i,
+                    j,
+                    t: self.t,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Residual of the current state for the last step's BDF (diagnostics).
+    pub fn residual_norm(&mut self) -> f64 {
+        let x = self.x.clone();
+        self.disc
+            .assemble(&x, &self.bdf, &mut self.ws, &mut self.r, &mut NoJacobian);
+        self.r.iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+}
+
+/// Slots with a time derivative (all but the pressure).
+pub fn is_differential(var: usize) -> bool {
+    matches!(var, PHI | PHI_PL | P_SS | US | UF | VS | VF)
+}
+
+#[allow(dead_code)]
+const _: usize = P;

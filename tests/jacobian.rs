@@ -1,0 +1,190 @@
+//! The analytic Jacobian equals finite differences of the residual, on the
+//! 1-D column and on 2-D grids with periodic and walled x, for both closure
+//! sets. The residual and Jacobian come from the same code (`Lin`), so this
+//! checks the closures' partials, the chain rule and the stencils.
+
+use dilatant::closures::{Closures, Form, StrainRate};
+use dilatant::mesh::{Axis, Grid};
+use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
+use dilatant::solver::layout::{NAMES, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use dilatant::solver::lin::Sink;
+
+struct Dense {
+    n: usize,
+    a: Vec<f64>,
+}
+
+impl Sink for Dense {
+    fn add(&mut self, row: usize, col: u32, value: f64) {
+        self.a[row * self.n + col as usize] += value;
+    }
+}
+
+/// A plausible, asymmetric state: a bed of ~0.58 over 2/3 of the height, a
+/// partly filled cell, clear fluid above; small sheared velocities.
+fn state(d: &Discretisation) -> Vec<f64> {
+    let l = d.layout;
+    let mut x = vec![0.0; d.len()];
+    let ny = l.ny;
+    let bed = 2 * ny / 3;
+    let mut seed = 7u64;
+    let mut rnd = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for j in 0..ny {
+        for i in 0..l.nx {
+            let phi = if j < bed {
+                0.59 - 0.002 * j as f64 + 0.001 * rnd()
+            } else if j == bed {
+                0.31 + 0.01 * rnd()
+            } else {
+                1e-3 * (0.5 + rnd()).abs()
+            };
+            x[l.idx(i, j, PHI)] = phi;
+            x[l.idx(i, j, PHI_PL)] = 0.565 + 0.01 * rnd();
+            x[l.idx(i, j, P_SS)] = 0.05 * (0.5 + rnd());
+            x[l.idx(i, j, P)] = 2.0 * rnd();
+            let y = (j as f64 + 0.5) / ny as f64;
+            x[l.idx(i, j, US)] = 1e-4 * y * (1.0 + 0.3 * rnd());
+            x[l.idx(i, j, UF)] = 1e-4 * y * (1.0 + 0.3 * rnd());
+            x[l.idx(i, j, VS)] = 1e-7 * rnd();
+            x[l.idx(i, j, VF)] = 1e-7 * rnd();
+            for var in [US, UF, VS, VF] {
+                if l.is_dummy(i, j, var) {
+                    x[l.idx(i, j, var)] = 0.0;
+                }
+            }
+        }
+    }
+    x
+}
+
+fn check(d: &Discretisation, what: &str) {
+    let n = d.len();
+    let x = state(d);
+    let bdf = Bdf {
+        c0: 1.5 / 0.01,
+        hist: x.iter().map(|v| -1.4 / 0.01 * v).collect(),
+    };
+    let mut ws = Workspace::new(&d.grid);
+    // Frozen (explicit) viscosities are constants of the step: freeze at x
+    // itself so that the finite differences see the same function.
+    d.freeze_viscosity(&x, &mut ws);
+    let mut r = vec![0.0; n];
+    let mut jac = Dense {
+        n,
+        a: vec![0.0; n * n],
+    };
+    d.assemble(&x, &bdf, &mut ws, &mut r, &mut jac);
+    let mut none = dilatant::solver::lin::NoJacobian;
+    let (mut rp, mut rm) = (vec![0.0; n], vec![0.0; n]);
+    let row_max: Vec<f64> = (0..n)
+        .map(|i| (0..n).map(|k| jac.a[i * n + k].abs()).fold(0.0, f64::max))
+        .collect();
+    let mut worst = (0.0f64, String::new());
+    for k in 0..n {
+        // Steps large enough to beat round-off in residuals of O(100), small
+        // enough to stay on one side of the model's kinks.
+        let h = match k % NV {
+            PHI | PHI_PL => 1e-7,
+            P | P_SS => 1e-6,
+            US | UF => 1e-9,
+            _ => 1e-11,
+        };
+        let mut xp = x.clone();
+        xp[k] += h;
+        d.assemble(&xp, &bdf, &mut ws, &mut rp, &mut none);
+        let mut xm = x.clone();
+        xm[k] -= h;
+        d.assemble(&xm, &bdf, &mut ws, &mut rm, &mut none);
+        for i in 0..n {
+            let fd = (rp[i] - rm[i]) / (2.0 * h);
+            let an = jac.a[i * n + k];
+            // Entries are compared with the largest entry of their row, times
+            // the size of the unknown (so that columns of tiny unknowns such
+            // as velocities are judged by the change they make).
+            let scale = row_max[i].max(1e-300);
+            let err = (fd - an).abs() / scale;
+            if err > worst.0 {
+                worst = (
+                    err,
+                    format!(
+                        "row {} ({}) col {} ({}): analytic {an:e}, fd {fd:e}",
+                        i / NV,
+                        NAMES[i % NV],
+                        k / NV,
+                        NAMES[k % NV]
+                    ),
+                );
+            }
+        }
+    }
+    assert!(
+        worst.0 < 2e-6,
+        "{what}: worst mismatch {:e} at {}",
+        worst.0,
+        worst.1
+    );
+}
+
+fn closures(paper: bool) -> Closures {
+    let mut c = Closures::montella2021();
+    if paper {
+        c.drag = Form::Paper;
+        c.fluid_stress = Form::Paper;
+        c.shear_pressure = Form::Paper;
+        c.strain_rate = StrainRate::Deviatoric;
+        c.dilatancy.delta_clip = 0.9;
+    }
+    c
+}
+
+fn gravity(theta_deg: f64) -> [f64; 2] {
+    let t = theta_deg.to_radians();
+    [9.81 * t.sin(), -9.81 * t.cos()]
+}
+
+#[test]
+fn column_jacobian_matches_finite_differences() {
+    for paper in [false, true] {
+        let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
+        let d = Discretisation::new(grid, closures(paper), gravity(25.0), true, 1.0);
+        check(
+            &d,
+            if paper {
+                "column, paper"
+            } else {
+                "column, sedfoam"
+            },
+        );
+    }
+}
+
+#[test]
+fn stretched_column_jacobian_matches_finite_differences() {
+    let grid = Grid::column(10, 1.0e-3, 3.0, 3e-4);
+    let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+    check(&d, "stretched column");
+}
+
+#[test]
+fn two_d_jacobian_matches_finite_differences() {
+    for periodic in [true, false] {
+        let grid = Grid {
+            x: Axis::uniform(3, 6e-4, periodic),
+            y: Axis::uniform(6, 6e-4, false),
+        };
+        let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+        check(
+            &d,
+            if periodic {
+                "2-D periodic"
+            } else {
+                "2-D walls"
+            },
+        );
+    }
+}
