@@ -63,4 +63,21 @@ fn main() {
         }
     }
     println!("wall {:.3} s, {:?}", t0.elapsed().as_secs_f64(), s.stats);
+    let c = &s.disc.closures;
+    for j in 38..48 {
+        let b = l.idx(0, j, 0);
+        let pc = c.contact_pressure(s.x[b], s.x[b + 2]).value;
+        println!(
+            "j {j} phi {:.5} phi_pl {:.5} pc {:.3e} pss {:.3e} p {:.4} us {:.4e} vs(top) {:.3e} vf {:.3e}",
+            s.x[b],
+            s.x[b + 2],
+            pc,
+            s.x[b + 3],
+            s.x[b + 1],
+            s.x[b + 4],
+            s.x[b + 6],
+            s.x[b + 7]
+        );
+    }
 }
+// dump helper appended for debugging

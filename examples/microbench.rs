@@ -17,7 +17,7 @@ fn main() {
     let mut ws = Workspace::new(&grid);
     let mut r = vec![0.0; d.len()];
     let mut lin = LinearSolver::Column(Box::new(BlockTridiag::new(250)));
-    let n = 200;
+    let n = 2000;
     let t = std::time::Instant::now();
     for _ in 0..n {
         lin.clear();
@@ -32,6 +32,14 @@ fn main() {
         lin.solve(&mut b).unwrap();
     }
     let tb = t.elapsed().as_secs_f64() / n as f64;
+    if let LinearSolver::Column(b) = &lin {
+        println!("gmres iterations {}", b.last_iterations);
+    }
+    lin.clear();
+    d.assemble(&x, &bdf, &mut ws, &mut r, &mut lin);
+    if let LinearSolver::Column(b) = &lin {
+        println!("extra entries {}", b.extra_entries());
+    }
     println!(
         "assemble {:.1} us, assemble+solve {:.1} us",
         ta * 1e6,

@@ -8,7 +8,10 @@
 // equations do; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
 
+pub mod case;
 pub mod closures;
 pub mod linalg;
 pub mod mesh;
+pub mod output;
+pub mod simulation;
 pub mod solver;

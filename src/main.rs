@@ -1,1 +1,265 @@
-fn main() {}
+//! `dilatant`: command line.
+//!
+//! Exit codes: 0 success, 1 the run failed (diverged), 2 bad input,
+//! 130 interrupted (outputs up to the interrupt are written).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use dilatant::case::Case;
+use dilatant::output::RunDir;
+use dilatant::simulation::{Observer, Simulation, Stage, Stop};
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "Immersed granular avalanches with dilatancy (Montellà et al. 2021)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case and write its outputs.
+    Run {
+        /// Case file (TOML).
+        case: PathBuf,
+        /// Output directory [default: runs/<case name>/].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a case key by dotted path, e.g. physics.slope_deg=28.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// No progress bar or report.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validate a case without running it.
+    Check {
+        case: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250 cells.
+    Bench {
+        /// Simulated time after the tilt [s].
+        #[arg(long, default_value_t = 600.0)]
+        end: f64,
+    },
+}
+
+/// The benchmark case (also `cases/fig2_phi0_0.592.toml`).
+const BENCH_CASE: &str = include_str!("../cases/fig2_phi0_0.592.toml");
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            case,
+            out,
+            set,
+            quiet,
+        } => run(&case, out, &set, quiet),
+        Command::Check { case, set } => match Case::load(&case, &set) {
+            Ok(c) => {
+                let sim = Simulation::new(c);
+                match sim.plastic_fraction() {
+                    Ok(phi_pl) => {
+                        println!(
+                            "{}: ok ({}; φ_pl,0 = {phi_pl:.5}, {} cells, {} s after the tilt)",
+                            case.display(),
+                            sim.case.name,
+                            sim.case.mesh.cells_y,
+                            sim.case.time.end
+                        );
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => bad_input(&format!("{}: {e}", case.display())),
+                }
+            }
+            Err(e) => bad_input(&e.to_string()),
+        },
+        Command::Bench { end } => bench(end),
+    }
+}
+
+fn bad_input(message: &str) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::from(2)
+}
+
+/// Progress bar on a terminal; nothing otherwise.
+struct Progress {
+    bar: Option<ProgressBar>,
+    stage: Option<Stage>,
+}
+
+impl Progress {
+    fn new(show: bool) -> Progress {
+        let bar = (show && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
+            let bar = ProgressBar::new(1000);
+            bar.set_style(
+                ProgressStyle::with_template("{prefix:>10} [{bar:40}] {msg} ETA {eta}")
+                    .expect("static template")
+                    .progress_chars("=> "),
+            );
+            bar
+        });
+        Progress { bar, stage: None }
+    }
+}
+
+impl Observer for Progress {
+    fn progress(&mut self, stage: Stage, t: f64, t_end: f64, dt: f64) {
+        let Some(bar) = &self.bar else { return };
+        if self.stage != Some(stage) {
+            self.stage = Some(stage);
+            bar.reset();
+            bar.set_prefix(match stage {
+                Stage::Settling => "settling",
+                Stage::Avalanche => "avalanche",
+            });
+        }
+        bar.set_position((1000.0 * t / t_end) as u64);
+        bar.set_message(format!("t = {t:.2} / {t_end} s, Δt = {dt:.2e} s"));
+    }
+}
+
+fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool) -> ExitCode {
+    let case = match Case::load(path, set) {
+        Ok(c) => c,
+        Err(e) => return bad_input(&e.to_string()),
+    };
+    let dir = out.unwrap_or_else(|| Path::new("runs").join(&case.name));
+    let sim = Simulation::new(case);
+    if let Err(e) = sim.plastic_fraction() {
+        return bad_input(&format!("{}: {e}", path.display()));
+    }
+    let flag = sim.interrupt.clone();
+    if let Err(e) =
+        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+    {
+        eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
+    }
+    let run_dir = match RunDir::create(&dir).and_then(|d| d.write_case(&sim).map(|_| d)) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: cannot write to {}: {e}", dir.display());
+            return ExitCode::from(1);
+        }
+    };
+    let start = Instant::now();
+    let mut progress = Progress::new(!quiet);
+    let outcome = match sim.run(&mut progress) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    if let Some(bar) = &progress.bar {
+        bar.finish_and_clear();
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let summary = match run_dir.write_outcome(&sim, &outcome, wall) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: cannot write outputs to {}: {e}", dir.display());
+            return ExitCode::from(1);
+        }
+    };
+    if !quiet {
+        println!(
+            "{}: φ_pl,0 = {:.5}, φ0 = {:.5}, h0 = {:.3} mm; t = {} s after the tilt in {} steps \
+             ({} settling), {:.2} s wall",
+            summary.name,
+            summary.phi_pl0,
+            summary.phi0,
+            summary.h0 * 1e3,
+            summary.t_final,
+            summary.steps,
+            summary.settle_steps,
+            wall
+        );
+        println!(
+            "  v*_surf final {:.5} (max {:.5} at t = {:.1} s), p_bottom in [{:.3}, {:.3}] Pa; \
+             closed-form steady v* {}",
+            summary.u_surf_star_final,
+            summary.u_surf_star_max,
+            summary.t_u_surf_max,
+            summary.p_bottom_min,
+            summary.p_bottom_max,
+            summary
+                .steady_u_surf_star
+                .map_or("none (below yield)".into(), |v| format!("{v:.5}"))
+        );
+        println!("  outputs in {}", dir.display());
+    }
+    match outcome.stopped {
+        None => ExitCode::SUCCESS,
+        Some(Stop::Interrupted { t }) => {
+            eprintln!(
+                "interrupted at t = {t} s; outputs so far are in {}",
+                dir.display()
+            );
+            ExitCode::from(130)
+        }
+        Some(Stop::Failed { error, stage }) => {
+            eprintln!(
+                "error: the run failed in the {stage:?} stage: {error}\n  \
+                 state at failure: {}",
+                dir.join("failure_state.csv").display()
+            );
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn bench(end: f64) -> ExitCode {
+    let case = match Case::parse(
+        BENCH_CASE,
+        "cases/fig2_phi0_0.592.toml",
+        "bench",
+        &[format!("time.end={end}"), "bed.init=settle".into()],
+    ) {
+        Ok(c) => c,
+        Err(e) => return bad_input(&e.to_string()),
+    };
+    let cells = case.mesh.cells_y;
+    let sim = Simulation::new(case);
+    let start = Instant::now();
+    let outcome = match sim.run(&mut Progress::new(false)) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let steps = outcome.stats.steps + outcome.initial.settle_steps;
+    let newton = outcome.stats.newton_iterations + outcome.initial.settle_stats.newton_iterations;
+    println!(
+        "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
+        sim.case.bed.settle_time
+    );
+    println!(
+        "wall {wall:.3} s; steps {steps} ({} settling); Newton iterations {newton}; \
+         {:.0} ns per cell-step; {:.0} ns per cell-Newton-iteration",
+        outcome.initial.settle_steps,
+        wall * 1e9 / (steps as f64 * cells as f64),
+        wall * 1e9 / (newton as f64 * cells as f64)
+    );
+    match outcome.stopped {
+        None => ExitCode::SUCCESS,
+        Some(s) => {
+            eprintln!("bench run did not finish: {s:?}");
+            ExitCode::from(1)
+        }
+    }
+}

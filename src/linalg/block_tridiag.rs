@@ -435,6 +435,13 @@ impl<const M: usize> BlockTridiag<M> {
                 x[k] += g.z[k];
             }
             iterations = used;
+            if std::env::var_os("DILATANT_DEBUG_GMRES").is_some() {
+                eprintln!(
+                    "gmres {used} its, residual {:.3e} of {:.3e}",
+                    e[used].abs(),
+                    bnorm
+                );
+            }
         }
         b.copy_from_slice(&x);
         self.gmres = g;

@@ -25,9 +25,17 @@
 //! Every quantity is a [`Lin`] so the same code yields the Jacobian.
 
 use super::layout::{Layout, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
-use super::lin::{Lin, Sink, emit};
+use super::lin::{Lin, Sink, emit, emit_product};
 use crate::closures::{Closures, strain};
 use crate::mesh::Grid;
+
+/// Particle pressure, in units of the regularisation floor P_min, at or
+/// below which the frictional viscosity is lagged
+/// (see [`Discretisation::freeze_viscosity`]).
+const GHOST_PRESSURE_FACTOR: f64 = 10.0;
+
+/// Half-width of the smoothed upwind switch on the normal velocity [m/s].
+const UPWIND_WIDTH: f64 = 1e-9;
 
 /// The time-derivative approximation ∂q/∂t ≈ c0 q + hist[q] for one step.
 #[derive(Clone, Debug)]
@@ -67,9 +75,10 @@ struct CellQ {
     dyy: [Lin<2>; 2],
     /// ‖D^s‖.
     strain: Lin<24>,
-    /// Normal stresses (xx, yy) of the solid and of the fluid.
-    tau_s: [Lin<64>; 2],
-    tau_f: [Lin<64>; 2],
+    /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D).
+    visc: [Lin<32>; 2],
+    /// Deviatoric normal strain rates [phase][xx, yy].
+    dev: [[Lin<4>; 2]; 2],
 }
 
 /// Corner quantities (x-face f, y-face g).
@@ -77,8 +86,10 @@ struct CellQ {
 struct CornerQ {
     dudy: [Lin<2>; 2],
     dvdx: [Lin<2>; 2],
-    tau_s: Lin<64>,
-    tau_f: Lin<64>,
+    /// D_xy per phase.
+    dxy: [Lin<4>; 2],
+    /// Viscosities per phase: ρs ν^s and η_eff (τ_xy = 2 visc D_xy).
+    visc: [Lin<48>; 2],
 }
 
 /// Scratch memory for an assembly, allocated once per grid.
@@ -101,14 +112,14 @@ impl Workspace {
             dxx: [Lin::cst(0.0); 2],
             dyy: [Lin::cst(0.0); 2],
             strain: Lin::cst(0.0),
-            tau_s: [Lin::cst(0.0); 2],
-            tau_f: [Lin::cst(0.0); 2],
+            visc: [Lin::cst(0.0); 2],
+            dev: [[Lin::cst(0.0); 2]; 2],
         };
         let corner = CornerQ {
             dudy: [Lin::cst(0.0); 2],
             dvdx: [Lin::cst(0.0); 2],
-            tau_s: Lin::cst(0.0),
-            tau_f: Lin::cst(0.0),
+            dxy: [Lin::cst(0.0); 2],
+            visc: [Lin::cst(0.0); 2],
         };
         let corners = grid.x.face_count() * (grid.ny() + 1);
         Workspace {
@@ -157,10 +168,9 @@ impl Discretisation {
     ) -> Self {
         let layout = Layout::new(&grid);
         let p_ref_cell = (0, grid.ny() - 1);
-        let ghost_pressure = 100.0 * closures.p_min;
         Discretisation {
-            ghost_pressure,
-            upwind_width: 1e-9,
+            ghost_pressure: GHOST_PRESSURE_FACTOR * closures.p_min,
+            upwind_width: UPWIND_WIDTH,
             grid,
             layout,
             closures,
@@ -269,18 +279,18 @@ impl Discretisation {
     }
 
     /// Solid viscosity ρs ν^s as a Lin of (‖D‖, P), or the frozen value.
-    fn solid_viscosity<const A: usize, const B: usize>(
+    fn solid_viscosity<const A: usize, const B: usize, const N: usize>(
         &self,
         strain: &Lin<A>,
         p: &Lin<B>,
         frozen: &mut Option<f64>,
         recording: bool,
-    ) -> Lin<48> {
+    ) -> Lin<N> {
         let c = &self.closures;
         let nu = c.solid_viscosity(strain.v, p.v);
         let rho = c.material.rho_s;
         if recording {
-            *frozen = self.needs_freezing(p.v).then_some(rho * nu.value);
+            *frozen = (p.v <= self.ghost_pressure).then_some(rho * nu.value);
         }
         if let Some(value) = *frozen {
             return Lin::cst(value);
@@ -290,23 +300,14 @@ impl Discretisation {
         out
     }
 
-    /// Whether the frictional viscosity at particle pressure `p` is
-    /// evaluated explicitly (see [`Discretisation::freeze_viscosity`]).
-    fn needs_freezing(&self, p: f64) -> bool {
-        p <= self.ghost_pressure
-    }
-
     /// Records, at the reference state `x_ref` (the step's predictor), the
-    /// frictional viscosity of every location whose particle pressure is at
-    /// most `ghost_pressure` (100 P_min by default): the suspension before
-    /// contacts form and the clear fluid. There the frictional stress is a
-    /// regularised sign function of D, τ ≈ μ P sign(D) outside |D| < λr,
-    /// bounded by μ·1e-4 Pa and negligible against drag and weight, but its
-    /// vanishing tangent makes Newton flip the sign of D every iteration.
-    /// Assemblies until the next call use these values as constants: an
-    /// explicit coefficient extrapolated to second order. Everywhere else
-    /// (the bed, including its surface cells where the same sign-like
-    /// behaviour carries real weight) ν^s is fully implicit.
+    /// frictional viscosity of every location where the particle pressure sits
+    /// at its floor, P ≤ 10 P_min: the suspension before contacts form and
+    /// the clear fluid above the bed. There ν^s = μ P_min / ‖D‖ (capped) is
+    /// a stiff function of ‖D‖ that carries no stress worth resolving, and its
+    /// tangent makes Newton wander. Assemblies until the next call use these
+    /// values as constants. Everywhere else, in the whole bed, ν^s is fully
+    /// implicit with its exact Jacobian (docs/NUMERICS.md §4).
     pub fn freeze_viscosity(&self, x_ref: &[f64], ws: &mut Workspace) {
         ws.recording = true;
         self.prepare(x_ref, ws);
@@ -320,12 +321,12 @@ impl Discretisation {
     }
 
     /// Fluid effective dynamic viscosity as a Lin of (φ, ‖D^s‖, P).
-    fn fluid_viscosity<const A: usize, const B: usize, const C: usize>(
+    fn fluid_viscosity<const A: usize, const B: usize, const C: usize, const N: usize>(
         &self,
         phi: &Lin<A>,
         strain: &Lin<B>,
         p: &Lin<C>,
-    ) -> Lin<48> {
+    ) -> Lin<N> {
         let eta = self.closures.fluid_viscosity(phi.v, strain.v, p.v);
         let mut out = Lin::cst(eta.value);
         out.grad(eta.d_phi, phi)
@@ -384,10 +385,8 @@ impl Discretisation {
         for g in 0..=ny {
             for f in 0..cx {
                 let k = g * cx + f;
-                let mut frozen = ws.frozen_corners[k];
-                let corner = self.corner(x, &ws.cells, f, g, &mut frozen, ws.recording);
-                ws.corners[k] = corner;
-                ws.frozen_corners[k] = frozen;
+                let frozen = &mut ws.frozen_corners[k];
+                self.corner(x, &ws.cells, f, g, &mut ws.corners[k], frozen, ws.recording);
             }
         }
         for j in 0..ny {
@@ -397,15 +396,17 @@ impl Discretisation {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn corner(
         &self,
         x: &[f64],
         cells: &[CellQ],
         f: usize,
         g: usize,
+        out: &mut CornerQ,
         frozen: &mut Option<f64>,
         recording: bool,
-    ) -> CornerQ {
+    ) {
         let hy = self.grid.y.centre_distance(g);
         let hx = self.grid.x.centre_distance(f);
         let (yl, yh) = self.grid.y.neighbours(g);
@@ -422,22 +423,17 @@ impl Discretisation {
         }
         let dxy_s: Lin<4> = Lin::comb(&[(0.5, &dudy[0]), (0.5, &dvdx[0])]);
         let dxy_f: Lin<4> = Lin::comb(&[(0.5, &dudy[1]), (0.5, &dvdx[1])]);
+        out.dudy = dudy;
+        out.dvdx = dvdx;
         let at = |c: (usize, usize)| &cells[self.cell_index(c.0, c.1)];
         let dxx: Lin<8> = self.corner_interp(f, g, |c| at(c).dxx[0]);
         let dyy: Lin<8> = self.corner_interp(f, g, |c| at(c).dyy[0]);
         let p: Lin<16> = self.corner_interp(f, g, |c| at(c).p);
         let phi: Lin<4> = self.corner_interp(f, g, |c| self.cell_var(x, c, PHI));
         let strain = self.strain_norm(&dxx, &dyy, &dxy_s);
-        let rho_nu = self.solid_viscosity(&strain, &p, frozen, recording);
-        let eta = self.fluid_viscosity(&phi, &strain, &p);
-        let tau_s = Lin::comb(&[(2.0, &Lin::<64>::mul(&rho_nu, &dxy_s))]);
-        let tau_f = Lin::comb(&[(2.0, &Lin::<64>::mul(&eta, &dxy_f))]);
-        CornerQ {
-            dudy,
-            dvdx,
-            tau_s,
-            tau_f,
-        }
+        out.visc[0] = self.solid_viscosity(&strain, &p, frozen, recording);
+        out.visc[1] = self.fluid_viscosity(&phi, &strain, &p);
+        out.dxy = [dxy_s, dxy_f];
     }
 
     /// ‖D^s‖ and the normal stresses of cell (i, j); needs the corners.
@@ -462,23 +458,16 @@ impl Discretisation {
             }
         }
         let ci = self.cell_index(i, j);
-        let q = ws.cells[ci];
-        let strain = self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0]);
-        let mut frozen = ws.frozen_cells[ci];
-        let rho_nu = self.solid_viscosity(&strain, &q.p, &mut frozen, ws.recording);
-        ws.frozen_cells[ci] = frozen;
+        let recording = ws.recording;
+        let q = &mut ws.cells[ci];
+        q.strain = self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0]);
+        q.visc[0] = self.solid_viscosity(&q.strain, &q.p, &mut ws.frozen_cells[ci], recording);
         let phi = self.cell_var(x, (i, j), PHI);
-        let eta = self.fluid_viscosity(&phi, &strain, &q.p);
-        let dev = |dxx: &Lin<2>, dyy: &Lin<2>, k: [f64; 2]| -> Lin<4> {
-            Lin::comb(&[(k[0], dxx), (k[1], dyy)])
-        };
-        let out = &mut ws.cells[ci];
-        out.strain = strain;
-        for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
-            let ds = dev(&q.dxx[0], &q.dyy[0], k);
-            let df = dev(&q.dxx[1], &q.dyy[1], k);
-            out.tau_s[n] = Lin::comb(&[(2.0, &Lin::<64>::mul(&rho_nu, &ds))]);
-            out.tau_f[n] = Lin::comb(&[(2.0, &Lin::<64>::mul(&eta, &df))]);
+        q.visc[1] = self.fluid_viscosity(&phi, &q.strain, &q.p);
+        for ph in 0..2 {
+            for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
+                q.dev[ph][n] = Lin::comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
+            }
         }
     }
 
@@ -615,7 +604,6 @@ impl Discretisation {
         if slip > 0.0 {
             beta.grad(drag.d_slip * slip_n.v / slip, &slip_n);
         }
-        let drag_force = Lin::<8>::mul(&beta, &slip_n);
         let dp: Lin<2> = Lin::comb(&[
             (1.0 / face.h, &self.cell_var(x, face.hi, P)),
             (-1.0 / face.h, &self.cell_var(x, face.lo, P)),
@@ -653,35 +641,47 @@ impl Discretisation {
             let tangential = self.tangential_velocity(x, face, phase);
             accel.add(1.0, &Lin::<8>::mul(u, &dn));
             accel.add(1.0, &Lin::<8>::mul(&tangential, &dt));
-            emit(r, sink, row, rho, &Lin::<32>::mul(&fraction, &accel));
+            emit_product(r, sink, row, rho, &fraction, &accel);
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
-            emit(r, sink, row, 1.0, &Lin::<8>::mul(&fraction, &dp));
-            // Stress divergence.
-            let (tau_lo, tau_hi, tau_c0, tau_c1) = if phase == 0 {
-                (
-                    &lo.tau_s[n_axis],
-                    &hi.tau_s[n_axis],
-                    &q_lo.tau_s,
-                    &q_hi.tau_s,
-                )
-            } else {
-                (
-                    &lo.tau_f[n_axis],
-                    &hi.tau_f[n_axis],
-                    &q_lo.tau_f,
-                    &q_hi.tau_f,
-                )
-            };
-            emit(r, sink, row, -1.0 / face.h, tau_hi);
-            emit(r, sink, row, 1.0 / face.h, tau_lo);
-            emit(r, sink, row, -1.0 / face.t_width, tau_c1);
-            emit(r, sink, row, 1.0 / face.t_width, tau_c0);
+            emit_product(r, sink, row, 1.0, &fraction, &dp);
+            // Stress divergence: τ = 2 visc dev(D) at cells, 2 visc D_xy at corners.
+            emit_product(
+                r,
+                sink,
+                row,
+                -2.0 / face.h,
+                &hi.visc[phase],
+                &hi.dev[phase][n_axis],
+            );
+            emit_product(
+                r,
+                sink,
+                row,
+                2.0 / face.h,
+                &lo.visc[phase],
+                &lo.dev[phase][n_axis],
+            );
+            emit_product(
+                r,
+                sink,
+                row,
+                -2.0 / face.t_width,
+                &q_hi.visc[phase],
+                &q_hi.dxy[phase],
+            );
+            emit_product(
+                r,
+                sink,
+                row,
+                2.0 / face.t_width,
+                &q_lo.visc[phase],
+                &q_lo.dxy[phase],
+            );
+            let drag_sign = if phase == 0 { -1.0 } else { 1.0 };
+            emit_product(r, sink, row, drag_sign, &beta, &slip_n);
             if phase == 0 {
                 emit(r, sink, row, -m.delta_rho() * g_n, &phi_w);
-                emit(r, sink, row, -1.0, &drag_force);
                 emit(r, sink, row, 1.0, &dpp);
-            } else {
-                emit(r, sink, row, 1.0, &drag_force);
             }
         }
     }

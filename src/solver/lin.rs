@@ -109,6 +109,31 @@ pub fn emit<const N: usize>(r: &mut [f64], sink: &mut impl Sink, row: usize, a: 
     }
 }
 
+/// Adds `a x y` to residual row `row` and its gradient (product rule) to
+/// the Jacobian, without forming the product.
+#[inline]
+pub fn emit_product<const A: usize, const B: usize>(
+    r: &mut [f64],
+    sink: &mut impl Sink,
+    row: usize,
+    a: f64,
+    x: &Lin<A>,
+    y: &Lin<B>,
+) {
+    r[row] += a * x.v * y.v;
+    let (ay, ax) = (a * y.v, a * x.v);
+    if ay != 0.0 {
+        for (col, d) in x.terms() {
+            sink.add(row, col, ay * d);
+        }
+    }
+    if ax != 0.0 {
+        for (col, d) in y.terms() {
+            sink.add(row, col, ax * d);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -52,8 +52,11 @@ impl Default for StepperOptions {
     }
 }
 
-/// Backtracking halvings before a Newton update is declared failed.
-const LINE_SEARCH_HALVINGS: usize = 8;
+/// Pressure scale of the φ_pl error weight [Pa].
+const PRESSURE_SCALE: f64 = 1.0;
+
+/// Backtracking halvings tried per Newton update.
+const LINE_SEARCH_HALVINGS: usize = 10;
 
 /// Row-equilibrated residual norm, the line-search merit function.
 fn merit(r: &[f64], scale: &[f64]) -> f64 {
@@ -131,7 +134,7 @@ impl Stepper {
     pub fn new(disc: Discretisation, opts: StepperOptions, t: f64, x: Vec<f64>) -> Stepper {
         let n = disc.len();
         assert_eq!(x.len(), n);
-        let solver = if disc.grid.is_column() && std::env::var_os("DILATANT_SPARSE").is_none() {
+        let solver = if disc.grid.is_column() {
             LinearSolver::Column(Box::new(BlockTridiag::new(disc.grid.ny())))
         } else {
             LinearSolver::Sparse(SparseLu::new(n))
@@ -183,11 +186,14 @@ impl Stepper {
         self.dt = dt;
     }
 
-    /// Error weights w_k = tol (scale_k + |x_k|), with φ and φ_pl absolute
-    /// only. Solid velocities are weighted by the local solid content (a
-    /// velocity of a phase that is absent carries no information), and φ_pl
-    /// is ignored in cells without contacts (φ < φ_pl before and after the
-    /// step), where it has no effect on the contact pressure.
+    /// Error weights w_k = tol (scale_k + |x_k|), with φ absolute only.
+    /// Solid velocities are weighted by the local solid content (a velocity
+    /// of a phase that is absent carries no information); bed-normal
+    /// velocities are no stricter than the 1 Pa·tol pore pressure they imply
+    /// through drag. φ_pl is weighted by
+    /// its effect on the contact pressure, tol (1 Pa + P) / |∂p_c/∂φ_pl|, at
+    /// least tol · scale: at contact onset (φ ≈ φ_pl, where p_c ∝ (φ-φ_pl)³
+    /// makes the equations nearly degenerate) and without contact it is free.
     fn update_weights(&mut self) {
         let l = self.disc.layout;
         let tol = self.opts.tolerance;
@@ -199,10 +205,31 @@ impl Stepper {
                 _ => tol * (self.opts.scales[var] + mag),
             };
             if var == PHI_PL {
-                let phi = l.idx(i, j, PHI);
-                if self.x[phi] < self.x[k] && self.trial[phi] < self.trial[k] {
-                    w = f64::INFINITY;
-                }
+                // An error in φ_pl matters through the contact pressure:
+                // allow what changes P by tol (1 Pa + P).
+                let phi = self.trial[l.idx(i, j, PHI)];
+                let pc = self.disc.closures.contact_pressure(phi, self.trial[k]);
+                let p = pc.value + self.trial[l.idx(i, j, P_SS)].max(0.0);
+                let sensitivity = pc.d_phi_pl.abs();
+                w = if sensitivity > 0.0 {
+                    w.max(tol * (PRESSURE_SCALE + p) / sensitivity)
+                } else {
+                    f64::INFINITY
+                };
+            }
+            if var == VS || var == VF {
+                // A normal velocity error matters through the pore pressure
+                // it implies by drag, δp ≈ β δv h (mass is guarded by φ).
+                let below = self.trial[l.idx(i, j, PHI)];
+                let above = if j + 1 < l.ny {
+                    self.trial[l.idx(i, j + 1, PHI)]
+                } else {
+                    0.0
+                };
+                let phi_c = 0.5 * (below + above);
+                let beta = self.disc.closures.drag(phi_c, 0.0).value + self.disc.beta_floor;
+                let h = self.disc.grid.y.centre_distance(j + 1);
+                w = w.max(tol * PRESSURE_SCALE / (beta * h));
             }
             if var == US || var == VS {
                 let phi = if var == US {
@@ -215,7 +242,7 @@ impl Stepper {
                     };
                     0.5 * (self.x[l.idx(i, j, PHI)] + above)
                 };
-                w /= (phi / 0.5).clamp(1e-12, 1.0);
+                w /= (phi / 0.5).clamp(1e-12, 1.0).powi(2);
             }
             self.weights[k] = w;
         }
@@ -326,6 +353,10 @@ impl Stepper {
                 }
                 return Ok(());
             }
+            // Backtracking on the Armijo condition. The model's kinks (δ clip,
+            // ν_max cap, sources ∝ |D|) can defeat it for every λ; then the
+            // best step tried is taken and the iteration limit decides.
+            let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
             for _ in 0..LINE_SEARCH_HALVINGS {
                 for k in 0..self.trial.len() {
@@ -345,13 +376,49 @@ impl Stepper {
                     accepted = true;
                     break;
                 }
+                if m.is_finite() && best.is_none_or(|(_, bm)| m < bm) {
+                    best = Some((lambda, m));
+                }
                 lambda *= 0.5;
             }
             if !accepted {
-                return Err(format!("line search failed at Newton iteration {it}"));
+                let Some((l_best, _)) = best else {
+                    return Err(format!("non-finite residual at Newton iteration {it}"));
+                };
+                for k in 0..self.trial.len() {
+                    self.cand[k] = self.trial[k] + l_best * self.delta[k];
+                }
+                self.solver.clear();
+                self.disc.assemble(
+                    &self.cand,
+                    &self.bdf,
+                    &mut self.ws,
+                    &mut self.r_cand,
+                    &mut self.solver,
+                );
+                self.stats.jacobians += 1;
             }
             std::mem::swap(&mut self.trial, &mut self.cand);
             std::mem::swap(&mut self.r, &mut self.r_cand);
+        }
+        if std::env::var_os("DILATANT_DEBUG_SUMMARY").is_some() {
+            let l = self.disc.layout;
+            let (mut worst, mut at) = (0.0f64, 0usize);
+            for k in 0..self.delta.len() {
+                let e = (self.delta[k] / self.weights[k]).abs();
+                if self.error_mask[k] && e > worst {
+                    worst = e;
+                    at = k;
+                }
+            }
+            let (i, j, var) = l.locate(at);
+            eprintln!(
+                "SUMMARY newton {} ({i},{j}) phi {:.3} ratio {:.2e} wrms {:.2e}",
+                super::layout::NAMES[var],
+                self.trial[l.idx(i, j, PHI)],
+                worst,
+                self.wrms(&self.delta)
+            );
         }
         Err(format!(
             "Newton did not converge in {} iterations",
@@ -380,6 +447,22 @@ impl Stepper {
             }
         }
         let (i, j, var) = l.locate(at);
+        if std::env::var_os("DILATANT_DEBUG_CELLS").is_some() {
+            for jj in j.saturating_sub(2)..(j + 3).min(l.ny) {
+                let b = l.idx(i, jj, 0);
+                let s: Vec<String> = (0..NV)
+                    .map(|v| {
+                        format!(
+                            "{}={:.4e}({:+.1e})",
+                            super::layout::NAMES[v],
+                            self.trial[b + v],
+                            self.delta[b + v]
+                        )
+                    })
+                    .collect();
+                eprintln!("     j{jj} {}", s.join(" "));
+            }
+        }
         eprintln!(
             "  newton it {it} |d|={size:.3e} lambda={lambda} worst {} ({i},{j}) d={:.3e} x={:.3e} merit={:.3e}",
             super::layout::NAMES[var],
@@ -425,6 +508,23 @@ impl Stepper {
         }
         self.update_weights();
         let error = self.wrms(&self.delta);
+        if error > 1.0 && std::env::var_os("DILATANT_DEBUG_SUMMARY").is_some() {
+            let l = self.disc.layout;
+            let (mut worst, mut at) = (0.0f64, 0usize);
+            for k in 0..self.delta.len() {
+                let e = (self.delta[k] / self.weights[k]).abs();
+                if self.error_mask[k] && e > worst {
+                    worst = e;
+                    at = k;
+                }
+            }
+            let (i, j, var) = l.locate(at);
+            eprintln!(
+                "SUMMARY error {} ({i},{j}) phi {:.3}",
+                super::layout::NAMES[var],
+                self.trial[l.idx(i, j, PHI)]
+            );
+        }
         if std::env::var_os("DILATANT_DEBUG_ERROR").is_some() {
             let l = self.disc.layout;
             let (mut worst, mut at) = (0.0f64, 0usize);
@@ -486,6 +586,9 @@ impl Stepper {
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
                 }
                 Attempt::NewtonFailed(reason) => {
+                    if std::env::var_os("DILATANT_DEBUG_FAIL").is_some() {
+                        eprintln!("REJECT t={:.4} h={h:.3e}: {reason}", self.t);
+                    }
                     self.stats.rejected_newton += 1;
                     h *= 0.25;
                     if h < self.opts.dt_min {

@@ -1,0 +1,830 @@
+//! Case files: a TOML description of one run, its defaults, `--set`
+//! overrides and validation.
+//!
+//! Loading is three steps, each with its own error class:
+//! 1. TOML syntax (`toml` reports line and column);
+//! 2. structure: unknown keys (with a "did you mean"), wrong types — the
+//!    dotted key path comes from `serde_path_to_error`, the line from a scan
+//!    of the source;
+//! 3. ranges and cross-key consistency ([`Case::validate`]), each error
+//!    naming the key, the value and the valid range.
+//!
+//! Every key has a default (the paper's parameters), so an empty file is the
+//! paper's reference run; `case.resolved.toml` writes all of them out.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+use crate::closures::{Closures, ContactPressure, Dilatancy, Form, Material, Rheology, StrainRate};
+
+/// A case error: what is wrong, with which key, where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseError {
+    /// Source of the case (file name, or `--set`).
+    pub origin: String,
+    /// Line in the file (1-based), when known.
+    pub line: Option<usize>,
+    /// Dotted key, when the error belongs to one.
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for CaseError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.origin)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        write!(f, ": ")?;
+        if let Some(key) = &self.key {
+            write!(f, "`{key}`: ")?;
+        }
+        write!(f, "{}", self.message)
+    }
+}
+
+impl std::error::Error for CaseError {}
+
+/// Which published closure set to use (MODEL.md §3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ClosureSet {
+    /// SedFoam's implementation, which produced the paper's figures.
+    #[default]
+    Sedfoam,
+    /// The equations as printed.
+    Paper,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum StrainRateCase {
+    #[default]
+    Full,
+    Deviatoric,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RheologyPreset {
+    #[default]
+    Montella2021,
+    Chevremont2019,
+}
+
+/// How the bed at the tilt is made (MODEL.md §6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum BedInit {
+    /// Direct static equilibrium at θ = 0 (default).
+    #[default]
+    Static,
+    /// The paper's procedure: a suspension settles at θ = 0 with φ_pl frozen.
+    Settle,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Physics {
+    /// Slope angle after the tilt [degrees].
+    pub slope_deg: f64,
+    /// |g| [m s^-2].
+    pub gravity: f64,
+    pub rho_s: f64,
+    pub rho_f: f64,
+    /// Fluid kinematic viscosity [m^2 s^-1].
+    pub nu_f: f64,
+    /// Grain diameter [m].
+    pub d: f64,
+    /// f_k: the drag coefficient is divided by it.
+    pub permeability_factor: f64,
+    /// Cap on the frictional viscosity [m^2 s^-1].
+    pub nu_max: f64,
+    /// Regularisation rate λr [s^-1].
+    pub lambda_r: f64,
+    /// Floor on the particle pressure [Pa].
+    pub p_min: f64,
+    pub strain_rate: StrainRateCase,
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        let c = Closures::montella2021();
+        Physics {
+            slope_deg: 25.0,
+            gravity: 9.81,
+            rho_s: c.material.rho_s,
+            rho_f: c.material.rho_f,
+            nu_f: c.material.nu_f,
+            d: c.material.d,
+            permeability_factor: c.permeability_factor,
+            nu_max: c.nu_max,
+            lambda_r: c.lambda_r,
+            p_min: c.p_min,
+            strain_rate: StrainRateCase::Full,
+        }
+    }
+}
+
+/// μ(I_v) and φ_∞(I_v): a preset, optionally with explicit values that
+/// replace the preset's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RheologyCase {
+    pub preset: RheologyPreset,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mu_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta_mu: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub i0: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi_c: Option<f64>,
+}
+
+impl RheologyCase {
+    pub fn resolve(&self) -> Rheology {
+        let base = match self.preset {
+            RheologyPreset::Montella2021 => Rheology::MONTELLA2021,
+            RheologyPreset::Chevremont2019 => Rheology::CHEVREMONT2019,
+        };
+        Rheology {
+            mu_s: self.mu_s.unwrap_or(base.mu_s),
+            delta_mu: self.delta_mu.unwrap_or(base.delta_mu),
+            i0: self.i0.unwrap_or(base.i0),
+            phi_c: self.phi_c.unwrap_or(base.phi_c),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DilatancyCase {
+    /// Dilatancy on after the tilt (off: φ_pl and p_ss frozen).
+    pub enabled: bool,
+    pub k1: f64,
+    pub k2: f64,
+    /// |δ| clip; default by closure set (0.5 SedFoam, 0.9 paper).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta_clip: Option<f64>,
+    pub phi_pl_min: f64,
+    pub phi_pl_max: f64,
+}
+
+impl Default for DilatancyCase {
+    fn default() -> Self {
+        let d = Closures::montella2021().dilatancy;
+        DilatancyCase {
+            enabled: true,
+            k1: d.k1,
+            k2: d.k2,
+            delta_clip: None,
+            phi_pl_min: d.phi_pl_min,
+            phi_pl_max: d.phi_pl_max,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactCase {
+    /// E of eq. (2.18) [Pa].
+    pub e_modulus: f64,
+    pub phi_rcp: f64,
+}
+
+impl Default for ContactCase {
+    fn default() -> Self {
+        let c = Closures::montella2021().contact;
+        ContactCase {
+            e_modulus: c.e_modulus,
+            phi_rcp: c.phi_rcp,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Bed {
+    /// Target depth-averaged packing at the tilt (alternative to `phi_pl0`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi0: Option<f64>,
+    /// Initial plastic fraction (alternative to `phi0`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi_pl0: Option<f64>,
+    /// Grain volume per bed area M [m].
+    pub grain_volume: f64,
+    pub init: BedInit,
+    /// Length of the settling stage when `init = "settle"` [s].
+    pub settle_time: f64,
+    /// φ_top of the bed-height definition.
+    pub phi_top: f64,
+}
+
+impl Default for Bed {
+    fn default() -> Self {
+        Bed {
+            phi0: None,
+            phi_pl0: None,
+            grain_volume: 3.05e-3,
+            init: BedInit::Static,
+            settle_time: 200.0,
+            phi_top: 0.55,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeshCase {
+    /// Cells across the column.
+    pub cells_y: usize,
+    /// Column height h1 [m].
+    pub height: f64,
+    /// Ratio of the top cell height to the bottom one (1 = uniform).
+    pub grading: f64,
+}
+
+impl Default for MeshCase {
+    fn default() -> Self {
+        MeshCase {
+            cells_y: 250,
+            height: 0.03,
+            grading: 1.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeCase {
+    /// Simulated time after the tilt [s].
+    pub end: f64,
+    /// Times after the tilt at which profiles are written [s] (and at the end).
+    pub profiles: Vec<f64>,
+    /// Smallest interval between two time-series rows [s].
+    pub sample_interval: f64,
+}
+
+impl Default for TimeCase {
+    fn default() -> Self {
+        TimeCase {
+            end: 600.0,
+            profiles: vec![],
+            sample_interval: 0.05,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverCase {
+    /// Relative local-error tolerance of the adaptive BDF2.
+    pub tolerance: f64,
+    /// Largest time step [s].
+    pub dt_max: f64,
+    /// First step of each stage [s].
+    pub dt_initial: f64,
+    /// Smallest step before the run is declared failed [s].
+    pub dt_min: f64,
+    /// Newton iterations per step attempt.
+    pub newton_max_iter: usize,
+}
+
+impl Default for SolverCase {
+    fn default() -> Self {
+        SolverCase {
+            tolerance: 1e-4,
+            dt_max: 2.0,
+            dt_initial: 1e-4,
+            dt_min: 1e-9,
+            newton_max_iter: 12,
+        }
+    }
+}
+
+/// One run, as read from a case file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Case {
+    /// Run name; the default output directory is `runs/<name>/`.
+    pub name: String,
+    pub description: String,
+    pub closures: ClosureSet,
+    pub physics: Physics,
+    pub rheology: RheologyCase,
+    pub dilatancy: DilatancyCase,
+    pub contact: ContactCase,
+    pub bed: Bed,
+    pub mesh: MeshCase,
+    pub time: TimeCase,
+    pub solver: SolverCase,
+}
+
+impl Default for Case {
+    fn default() -> Self {
+        Case {
+            name: "case".into(),
+            description: String::new(),
+            closures: ClosureSet::Sedfoam,
+            physics: Physics::default(),
+            rheology: RheologyCase::default(),
+            dilatancy: DilatancyCase::default(),
+            contact: ContactCase::default(),
+            bed: Bed::default(),
+            mesh: MeshCase::default(),
+            time: TimeCase::default(),
+            solver: SolverCase::default(),
+        }
+    }
+}
+
+/// Bed packing when a case gives neither `bed.phi0` nor `bed.phi_pl0`: the
+/// densest figure-2 run.
+pub const DEFAULT_PHI0: f64 = 0.592;
+
+/// Smallest number of cells across the initial bed.
+pub const MIN_BED_CELLS: f64 = 10.0;
+
+impl Case {
+    /// Reads, overrides and validates a case file.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+        let origin = path.display().to_string();
+        let src = std::fs::read_to_string(path).map_err(|e| CaseError {
+            origin: origin.clone(),
+            line: None,
+            key: None,
+            message: format!("cannot read the case file: {e}"),
+        })?;
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "case".into());
+        Case::parse(&src, &origin, &stem, overrides)
+    }
+
+    /// Parses case text; `default_name` is used when the file has no `name`.
+    pub fn parse(
+        src: &str,
+        origin: &str,
+        default_name: &str,
+        overrides: &[String],
+    ) -> Result<Case, CaseError> {
+        let mut table: toml::Table = src.parse().map_err(|e: toml::de::Error| {
+            let line = e.span().map(|s| line_of_offset(src, s.start));
+            CaseError {
+                origin: origin.into(),
+                line,
+                key: None,
+                message: format!("invalid TOML: {}", e.message()),
+            }
+        })?;
+        let mut overridden = Vec::new();
+        for item in overrides {
+            let key = apply_override(&mut table, item)?;
+            overridden.push(key);
+        }
+        if !table.contains_key("name") {
+            table.insert("name".into(), toml::Value::String(default_name.into()));
+        }
+        let mut case: Case =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                let key = e.path().to_string();
+                let from_set = overridden.contains(&key);
+                let inner = e.into_inner();
+                let message = explain_serde(inner.message());
+                CaseError {
+                    origin: if from_set {
+                        "--set".into()
+                    } else {
+                        origin.into()
+                    },
+                    line: if from_set {
+                        None
+                    } else {
+                        line_of_key(src, &key)
+                    },
+                    key: Some(key),
+                    message,
+                }
+            })?;
+        if case.bed.phi0.is_none() && case.bed.phi_pl0.is_none() {
+            case.bed.phi0 = Some(DEFAULT_PHI0);
+        }
+        case.validate().map_err(|(key, message)| {
+            let from_set = overridden.contains(&key);
+            CaseError {
+                origin: if from_set {
+                    "--set".into()
+                } else {
+                    origin.into()
+                },
+                line: if from_set {
+                    None
+                } else {
+                    line_of_key(src, &key)
+                },
+                key: Some(key),
+                message,
+            }
+        })?;
+        Ok(case)
+    }
+
+    /// The case with every default written out, as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a case always serialises")
+    }
+
+    /// The closure model of this case.
+    pub fn closures(&self) -> Closures {
+        let base = Closures::montella2021();
+        let form = match self.closures {
+            ClosureSet::Sedfoam => Form::Sedfoam,
+            ClosureSet::Paper => Form::Paper,
+        };
+        let p = &self.physics;
+        let delta_clip = self.dilatancy.delta_clip.unwrap_or(match form {
+            Form::Sedfoam => 0.5,
+            Form::Paper => 0.9,
+        });
+        Closures {
+            material: Material {
+                rho_s: p.rho_s,
+                rho_f: p.rho_f,
+                nu_f: p.nu_f,
+                d: p.d,
+            },
+            rheology: self.rheology.resolve(),
+            contact: ContactPressure {
+                e_modulus: self.contact.e_modulus,
+                phi_rcp: self.contact.phi_rcp,
+                gap_floor: base.contact.gap_floor,
+            },
+            dilatancy: Dilatancy {
+                k1: self.dilatancy.k1,
+                k2: self.dilatancy.k2,
+                delta_clip,
+                phi_pl_min: self.dilatancy.phi_pl_min,
+                phi_pl_max: self.dilatancy.phi_pl_max,
+                phi_inf_p_floor: base.dilatancy.phi_inf_p_floor,
+            },
+            drag: form,
+            fluid_stress: form,
+            shear_pressure: form,
+            strain_rate: match p.strain_rate {
+                StrainRateCase::Full => StrainRate::Full,
+                StrainRateCase::Deviatoric => StrainRate::Deviatoric,
+            },
+            permeability_factor: p.permeability_factor,
+            nu_max: p.nu_max,
+            lambda_r: p.lambda_r,
+            p_min: p.p_min,
+            phi_mg: base.phi_mg,
+        }
+    }
+
+    /// Range and consistency checks: `Err((dotted key, message))`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let p = &self.physics;
+        let r = self.rheology.resolve();
+        let rcp = self.contact.phi_rcp;
+        positive("physics.gravity", p.gravity)?;
+        range("physics.slope_deg", p.slope_deg, 0.0, 89.0)?;
+        positive("physics.rho_f", p.rho_f)?;
+        if p.rho_s.is_nan() || p.rho_s <= p.rho_f {
+            return Err((
+                "physics.rho_s".into(),
+                format!(
+                    "{} must exceed physics.rho_f = {} (grains must sink)",
+                    p.rho_s, p.rho_f
+                ),
+            ));
+        }
+        positive("physics.nu_f", p.nu_f)?;
+        positive("physics.d", p.d)?;
+        positive("physics.permeability_factor", p.permeability_factor)?;
+        positive("physics.nu_max", p.nu_max)?;
+        positive("physics.lambda_r", p.lambda_r)?;
+        positive("physics.p_min", p.p_min)?;
+        range("contact.phi_rcp", rcp, 0.3, 0.74)?;
+        positive("contact.e_modulus", self.contact.e_modulus)?;
+        range("rheology.mu_s", r.mu_s, 0.0, 2.0)?;
+        range("rheology.delta_mu", r.delta_mu, 0.0, 2.0)?;
+        positive("rheology.i0", r.i0)?;
+        open_range("rheology.phi_c", r.phi_c, 0.0, rcp)?;
+        let dl = &self.dilatancy;
+        range("dilatancy.k1", dl.k1, 0.0, 1e3)?;
+        range("dilatancy.k2", dl.k2, 0.0, 1e3)?;
+        if let Some(c) = dl.delta_clip {
+            open_range("dilatancy.delta_clip", c, 0.0, 1.0 + 1e-15)?;
+        }
+        open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.0, rcp)?;
+        open_range("dilatancy.phi_pl_max", dl.phi_pl_max, dl.phi_pl_min, rcp)?;
+        let b = &self.bed;
+        match (b.phi0, b.phi_pl0) {
+            (Some(_), Some(_)) => {
+                return Err((
+                    "bed.phi0".into(),
+                    "give either bed.phi0 or bed.phi_pl0, not both".into(),
+                ));
+            }
+            (None, None) => {
+                return Err((
+                    "bed.phi0".into(),
+                    "missing: give bed.phi0 (target packing) or bed.phi_pl0".into(),
+                ));
+            }
+            (Some(phi0), None) => open_range("bed.phi0", phi0, b.phi_top, rcp)?,
+            (None, Some(phi_pl0)) => range("bed.phi_pl0", phi_pl0, dl.phi_pl_min, dl.phi_pl_max)?,
+        }
+        open_range("bed.phi_top", b.phi_top, 0.0, rcp)?;
+        positive("bed.settle_time", b.settle_time)?;
+        let m = &self.mesh;
+        range("mesh.height", m.height, 1e-4, 10.0)?;
+        open_range("mesh.grading", m.grading, 0.1, 10.0)?;
+        if m.cells_y == 0 || m.cells_y > 100_000 {
+            return Err((
+                "mesh.cells_y".into(),
+                format!("{} is out of range: valid 1..=100000", m.cells_y),
+            ));
+        }
+        // The bed is ~M/0.6 thick; the suspension of the settling stage ~M/0.55.
+        open_range(
+            "bed.grain_volume",
+            b.grain_volume,
+            0.0,
+            0.5 * m.height * b.phi_top,
+        )?;
+        let bed = b.grain_volume / 0.6;
+        let smallest = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
+            .faces()
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(0.0, f64::max);
+        let cells = bed / smallest;
+        if cells < MIN_BED_CELLS {
+            let need = (m.cells_y as f64 * MIN_BED_CELLS / cells).ceil();
+            return Err((
+                "mesh.cells_y".into(),
+                format!(
+                    "{} is too coarse: the bed (~{:.2} mm) spans only {cells:.1} cells; \
+                     need at least {MIN_BED_CELLS} (mesh.cells_y >= {need})",
+                    m.cells_y,
+                    bed * 1e3
+                ),
+            ));
+        }
+        if p.d > bed {
+            return Err((
+                "physics.d".into(),
+                format!("{} m is larger than the bed ({bed:.2e} m)", p.d),
+            ));
+        }
+        let t = &self.time;
+        positive("time.end", t.end)?;
+        positive("time.sample_interval", t.sample_interval)?;
+        for (k, &tp) in t.profiles.iter().enumerate() {
+            // Times after `time.end` are skipped (so `--set time.end=...`
+            // can shorten a case), negative ones are an error.
+            if !(tp.is_finite() && tp >= 0.0) {
+                return Err((
+                    "time.profiles".into(),
+                    format!("entry {k} = {tp} is out of range: valid [0, time.end]"),
+                ));
+            }
+        }
+        let s = &self.solver;
+        range("solver.tolerance", s.tolerance, 1e-10, 0.1)?;
+        positive("solver.dt_max", s.dt_max)?;
+        positive("solver.dt_min", s.dt_min)?;
+        open_range(
+            "solver.dt_initial",
+            s.dt_initial,
+            s.dt_min,
+            s.dt_max * (1.0 + 1e-12),
+        )?;
+        if s.newton_max_iter < 2 || s.newton_max_iter > 100 {
+            return Err((
+                "solver.newton_max_iter".into(),
+                format!("{} is out of range: valid 2..=100", s.newton_max_iter),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bed-normal and down-slope gravity after the tilt, [g_x, g_y].
+    pub fn tilted_gravity(&self) -> [f64; 2] {
+        let th = self.physics.slope_deg.to_radians();
+        let g = self.physics.gravity;
+        [g * th.sin(), -g * th.cos()]
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((key.into(), format!("{v} is out of range: must be > 0")))
+    }
+}
+
+fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err((
+            key.into(),
+            format!("{v} is out of range: valid [{lo}, {hi}]"),
+        ))
+    }
+}
+
+fn open_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && v > lo && v < hi {
+        Ok(())
+    } else {
+        Err((
+            key.into(),
+            format!("{v} is out of range: valid ({lo}, {hi})"),
+        ))
+    }
+}
+
+/// Serde's message, with a "did you mean" for a misspelt key.
+fn explain_serde(message: &str) -> String {
+    // "unknown field `slop_deg`, expected one of `slope_deg`, `gravity`, ..."
+    let Some(rest) = message.strip_prefix("unknown field `") else {
+        return message.to_string();
+    };
+    let Some((bad, expected)) = rest.split_once('`') else {
+        return message.to_string();
+    };
+    let candidates: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+    let best = candidates
+        .iter()
+        .map(|c| (strsim::jaro_winkler(bad, c), *c))
+        .fold((0.0, ""), |a, b| if b.0 > a.0 { b } else { a });
+    let valid = candidates.join(", ");
+    if best.0 > 0.75 {
+        format!(
+            "unknown key `{bad}` (did you mean `{}`?); valid keys here: {valid}",
+            best.1
+        )
+    } else {
+        format!("unknown key `{bad}`; valid keys here: {valid}")
+    }
+}
+
+/// Applies `KEY=VALUE` to the table; returns the dotted key.
+fn apply_override(table: &mut toml::Table, item: &str) -> Result<String, CaseError> {
+    let err = |key: Option<String>, message: String| CaseError {
+        origin: "--set".into(),
+        line: None,
+        key,
+        message,
+    };
+    let Some((key, raw)) = item.split_once('=') else {
+        return Err(err(None, format!("`{item}` is not KEY=VALUE")));
+    };
+    let key = key.trim();
+    let raw = raw.trim();
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(err(Some(key.into()), "empty key segment".into()));
+    }
+    // A TOML value, or else the bare word as a string.
+    let value = format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let mut node = table;
+    for part in &parts[..parts.len() - 1] {
+        let entry = node
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        node = match entry {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(err(
+                    Some(key.into()),
+                    format!("`{part}` is a value, not a table"),
+                ));
+            }
+        };
+    }
+    let last = parts[parts.len() - 1];
+    // bed.phi0 and bed.phi_pl0 are alternatives: one replaces the other.
+    if parts.len() == 2 && parts[0] == "bed" {
+        match last {
+            "phi0" => {
+                node.remove("phi_pl0");
+            }
+            "phi_pl0" => {
+                node.remove("phi0");
+            }
+            _ => {}
+        }
+    }
+    node.insert(last.to_string(), value);
+    Ok(key.to_string())
+}
+
+fn line_of_offset(src: &str, offset: usize) -> usize {
+    src[..offset.min(src.len())].matches('\n').count() + 1
+}
+
+/// The line on which a dotted key is set, found by scanning `[table]`
+/// headers and `key =` lines (also `table.key =` dotted forms).
+pub fn line_of_key(src: &str, dotted: &str) -> Option<usize> {
+    let (table, key) = match dotted.rsplit_once('.') {
+        Some((t, k)) => (t, k),
+        None => ("", dotted),
+    };
+    let mut current = String::new();
+    let mut header_line = None;
+    for (n, raw) in src.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            current = line
+                .trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string();
+            if current == dotted {
+                header_line = Some(n + 1);
+            }
+            continue;
+        }
+        let Some((lhs, _)) = line.split_once('=') else {
+            continue;
+        };
+        let lhs: String = lhs.chars().filter(|c| !c.is_whitespace()).collect();
+        let full = if current.is_empty() {
+            lhs.clone()
+        } else {
+            format!("{current}.{lhs}")
+        };
+        if full == dotted || (current == table && lhs == key) {
+            return Some(n + 1);
+        }
+    }
+    header_line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(src: &str) -> Result<Case, CaseError> {
+        Case::parse(src, "test.toml", "test", &[])
+    }
+
+    #[test]
+    fn empty_file_is_the_paper_reference() {
+        let c = parse("").unwrap();
+        assert_eq!(c.bed.phi0, Some(0.592));
+        assert_eq!(c.closures(), Closures::montella2021());
+        assert_eq!(c.name, "test");
+    }
+
+    #[test]
+    fn resolved_case_round_trips() {
+        let c = parse("[bed]\nphi_pl0 = 0.55\nphi0 = 0.59\n");
+        assert!(c.is_err());
+        let c = Case::parse("", "t", "t", &["bed.phi_pl0=0.55".into()]).unwrap();
+        assert_eq!(c.bed.phi0, None);
+        let again = parse(&c.to_toml()).unwrap();
+        assert_eq!(c, again);
+    }
+
+    #[test]
+    fn set_accepts_bare_words_and_toml() {
+        for v in ["paper", "\"paper\""] {
+            let c = Case::parse("", "t", "t", &[format!("closures={v}")]).unwrap();
+            assert_eq!(c.closures, ClosureSet::Paper);
+        }
+        let c = Case::parse("", "t", "t", &["physics.slope_deg=28".into()]).unwrap();
+        assert_eq!(c.physics.slope_deg, 28.0);
+    }
+
+    #[test]
+    fn unknown_key_suggests_the_closest() {
+        let e = parse("[physics]\n\nslop_deg = 25\n").unwrap_err();
+        assert_eq!(e.line, Some(3));
+        assert!(e.message.contains("did you mean `slope_deg`"), "{e}");
+    }
+
+    #[test]
+    fn line_of_key_handles_tables_and_dotted_keys() {
+        let src = "name = \"x\"\n[bed]\nphi0 = 0.5\n[mesh]\ncells_y = 3\n";
+        assert_eq!(line_of_key(src, "bed.phi0"), Some(3));
+        assert_eq!(line_of_key(src, "mesh.cells_y"), Some(5));
+        assert_eq!(line_of_key(src, "name"), Some(1));
+        assert_eq!(line_of_key("bed.phi0 = 1", "bed.phi0"), Some(1));
+    }
+}
