@@ -391,7 +391,7 @@ impl Case {
         let mut case: Case =
             serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
                 let key = e.path().to_string();
-                let from_set = overridden.contains(&key);
+                let from_set = touches(&overridden, &key);
                 let inner = e.into_inner();
                 let message = explain_serde(inner.message());
                 CaseError {
@@ -413,7 +413,7 @@ impl Case {
             case.bed.phi0 = Some(DEFAULT_PHI0);
         }
         case.validate().map_err(|(key, message)| {
-            let from_set = overridden.contains(&key);
+            let from_set = touches(&overridden, &key);
             CaseError {
                 origin: if from_set {
                     "--set".into()
@@ -730,6 +730,13 @@ fn apply_override(table: &mut toml::Table, item: &str) -> Result<String, CaseErr
     }
     node.insert(last.to_string(), value);
     Ok(key.to_string())
+}
+
+/// Whether an error at `key` may come from one of the `--set` keys.
+fn touches(overridden: &[String], key: &str) -> bool {
+    overridden
+        .iter()
+        .any(|k| k == key || k.starts_with(&format!("{key}.")) || key.starts_with(&format!("{k}.")))
 }
 
 fn line_of_offset(src: &str, offset: usize) -> usize {

@@ -75,6 +75,8 @@ pub struct Stats {
     pub rejected_newton: usize,
     pub newton_iterations: usize,
     pub jacobians: usize,
+    /// Times the rescue mode raised its level.
+    pub rescues: usize,
 }
 
 /// Why a step could not be taken.
@@ -127,8 +129,23 @@ pub struct Stepper {
     delta: Vec<f64>,
     weights: Vec<f64>,
     error_mask: Vec<bool>,
+    /// Lagging level of the rescue mode (0 = off), see [`Stepper::step`].
+    rescue_level: i32,
+    /// Accepted steps since the rescue level last changed.
+    rescue_age: usize,
+    /// The discretisation's own lagging threshold.
+    base_ghost: f64,
     pub stats: Stats,
 }
+
+/// Consecutive Newton failures in one step that raise the rescue level.
+const RESCUE_AFTER_FAILURES: usize = 3;
+/// Factor on the lagging threshold per rescue level.
+const RESCUE_FACTOR: f64 = 100.0;
+/// Highest rescue level (threshold 1e-5 Pa × 100³ = 10 Pa).
+const RESCUE_MAX_LEVEL: i32 = 3;
+/// Accepted steps after which the rescue level is lowered again.
+const RESCUE_HOLD_STEPS: usize = 50;
 
 impl Stepper {
     pub fn new(disc: Discretisation, opts: StepperOptions, t: f64, x: Vec<f64>) -> Stepper {
@@ -171,6 +188,9 @@ impl Stepper {
             delta: vec![0.0; n],
             weights: vec![0.0; n],
             error_mask,
+            rescue_level: 0,
+            rescue_age: 0,
+            base_ghost: disc.ghost_pressure,
             stats: Stats::default(),
             disc,
             opts,
@@ -181,7 +201,9 @@ impl Stepper {
     /// restarts the multistep history with a first-order step of `dt`.
     pub fn restart(&mut self, disc: Discretisation, dt: f64) {
         assert_eq!(disc.len(), self.x.len());
+        self.base_ghost = disc.ghost_pressure;
         self.disc = disc;
+        self.set_rescue(0);
         self.history = 1;
         self.dt = dt;
     }
@@ -552,8 +574,19 @@ impl Stepper {
     }
 
     /// Takes one accepted step of at most `h_limit`; returns the step taken.
+    ///
+    /// Rescue mode: where the particle pressure is small (a partly filled
+    /// surface cell, contact onset), τ = μ P sign(D) is a regularised step
+    /// function of the strain rate and Newton can fail at every step size.
+    /// After [`RESCUE_AFTER_FAILURES`] consecutive failures the threshold
+    /// below which ν^s is lagged (explicit, from the predictor) rises by
+    /// [`RESCUE_FACTOR`]; it drops back one level after
+    /// [`RESCUE_HOLD_STEPS`] accepted steps. The lag is a first-order
+    /// splitting of a stress bounded by μ P ≤ 10 Pa in the few cells
+    /// concerned; the local error estimate still controls the step.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let mut h = self.dt.min(h_limit).min(self.opts.dt_max);
+        let mut failures = 0;
         loop {
             if h < self.opts.dt_min {
                 return Err(StepError::StepCollapse {
@@ -579,6 +612,12 @@ impl Stepper {
                         self.opts.max_ratio
                     };
                     self.dt = (h * growth).min(self.opts.dt_max);
+                    if self.rescue_level > 0 {
+                        self.rescue_age += 1;
+                        if self.rescue_age >= RESCUE_HOLD_STEPS {
+                            self.set_rescue(self.rescue_level - 1);
+                        }
+                    }
                     return Ok(h);
                 }
                 Attempt::Rejected { error } => {
@@ -590,6 +629,15 @@ impl Stepper {
                         eprintln!("REJECT t={:.4} h={h:.3e}: {reason}", self.t);
                     }
                     self.stats.rejected_newton += 1;
+                    failures += 1;
+                    if failures % RESCUE_AFTER_FAILURES == 0 && self.rescue_level < RESCUE_MAX_LEVEL
+                    {
+                        self.set_rescue(self.rescue_level + 1);
+                        self.stats.rescues += 1;
+                        // Retry the step size that failed with the lag in place.
+                        h *= 16.0;
+                        continue;
+                    }
                     h *= 0.25;
                     if h < self.opts.dt_min {
                         return Err(StepError::StepCollapse {
@@ -601,6 +649,12 @@ impl Stepper {
                 }
             }
         }
+    }
+
+    fn set_rescue(&mut self, level: i32) {
+        self.rescue_level = level;
+        self.rescue_age = 0;
+        self.disc.ghost_pressure = self.base_ghost * RESCUE_FACTOR.powi(level);
     }
 
     fn check_finite(&self) -> Result<(), StepError> {
