@@ -290,6 +290,9 @@ pub struct SolverCase {
     pub dt_min: f64,
     /// Newton iterations per step attempt.
     pub newton_max_iter: usize,
+    /// Newton stops when the weighted RMS update is below this fraction of
+    /// the local-error tolerance.
+    pub newton_fraction: f64,
 }
 
 impl Default for SolverCase {
@@ -300,6 +303,7 @@ impl Default for SolverCase {
             dt_initial: 1e-4,
             dt_min: 1e-9,
             newton_max_iter: 12,
+            newton_fraction: 0.01,
         }
     }
 }
@@ -605,6 +609,7 @@ impl Case {
             s.dt_min,
             s.dt_max * (1.0 + 1e-12),
         )?;
+        range("solver.newton_fraction", s.newton_fraction, 1e-6, 1.0)?;
         if s.newton_max_iter < 2 || s.newton_max_iter > 100 {
             return Err((
                 "solver.newton_max_iter".into(),

@@ -172,6 +172,7 @@ impl Simulation {
             dt_initial: s.dt_initial,
             dt_min: s.dt_min,
             newton_max_iter: s.newton_max_iter,
+            newton_fraction: s.newton_fraction,
             ..StepperOptions::default()
         }
     }

@@ -378,21 +378,35 @@ impl Stepper {
             // Backtracking on the Armijo condition. The model's kinks (δ clip,
             // ν_max cap, sources ∝ |D|) can defeat it for every λ; then the
             // best step tried is taken and the iteration limit decides.
+            // The first (full) trial assembles the Jacobian too, as it is
+            // usually accepted; shorter trials assemble residuals only.
             let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
-            for _ in 0..LINE_SEARCH_HALVINGS {
+            let mut jacobian_at_cand = false;
+            for trial in 0..LINE_SEARCH_HALVINGS {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + lambda * self.delta[k];
                 }
-                self.solver.clear();
-                self.disc.assemble(
-                    &self.cand,
-                    &self.bdf,
-                    &mut self.ws,
-                    &mut self.r_cand,
-                    &mut self.solver,
-                );
-                self.stats.jacobians += 1;
+                jacobian_at_cand = trial == 0;
+                if jacobian_at_cand {
+                    self.solver.clear();
+                    self.disc.assemble(
+                        &self.cand,
+                        &self.bdf,
+                        &mut self.ws,
+                        &mut self.r_cand,
+                        &mut self.solver,
+                    );
+                    self.stats.jacobians += 1;
+                } else {
+                    self.disc.assemble(
+                        &self.cand,
+                        &self.bdf,
+                        &mut self.ws,
+                        &mut self.r_cand,
+                        &mut NoJacobian,
+                    );
+                }
                 let m = merit(&self.r_cand, &self.row_scale);
                 if m.is_finite() && m <= (1.0 - 1e-4 * lambda) * merit0 {
                     accepted = true;
@@ -402,6 +416,17 @@ impl Stepper {
                     best = Some((lambda, m));
                 }
                 lambda *= 0.5;
+            }
+            if accepted && !jacobian_at_cand {
+                self.solver.clear();
+                self.disc.assemble(
+                    &self.cand,
+                    &self.bdf,
+                    &mut self.ws,
+                    &mut self.r_cand,
+                    &mut self.solver,
+                );
+                self.stats.jacobians += 1;
             }
             if !accepted {
                 let Some((l_best, _)) = best else {

@@ -1,0 +1,269 @@
+//! Physics checks of MODEL.md §9 through the public driver.
+
+use dilatant::case::Case;
+use dilatant::closures::Closures;
+use dilatant::mesh::Grid;
+use dilatant::simulation::{Observer, Outcome, Simulation};
+use dilatant::solver::discretisation::Discretisation;
+use dilatant::solver::layout::{P_SS, PHI, PHI_PL, UF, US};
+use dilatant::solver::stepper::{Stepper, StepperOptions};
+
+struct Quiet;
+impl Observer for Quiet {}
+
+fn run(sets: &[&str]) -> (Simulation, Outcome) {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let case = Case::parse("", "test", "test", &sets).expect("valid case");
+    let sim = Simulation::new(case);
+    let out = sim.run(&mut Quiet).expect("runs");
+    assert!(out.stopped.is_none(), "stopped: {:?}", out.stopped);
+    (sim, out)
+}
+
+#[test]
+fn static_bed_stays_at_rest_in_hydrostatic_balance() {
+    let (sim, out) = run(&["physics.slope_deg=0", "time.end=20", "bed.phi0=0.58"]);
+    let p = &out.final_profile;
+    let umax = p.us_x.iter().chain(&p.uf_x).chain(&p.us_y).chain(&p.uf_y);
+    let umax = umax.map(|v| v.abs()).fold(0.0, f64::max);
+    let pmax = p.p.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    assert!(umax < 1e-14, "velocity {umax:e} m/s");
+    assert!(pmax < 1e-9, "pore pressure {pmax:e} Pa");
+    // dP/dy = -Δρ |g| φ between the centres of cells carrying > 1 Pa.
+    let c = &sim.closures;
+    let rho_g = c.material.delta_rho() * sim.case.physics.gravity;
+    let mut checked = 0;
+    // Below the surface layer (where a partly filled cell rests its whole
+    // weight on the face below it).
+    for j in 0..p.y.len() - 2 {
+        if p.p_particle[j + 2] < 1.0 {
+            break;
+        }
+        let dy = p.y[j + 1] - p.y[j];
+        let slope = (p.p_particle[j + 1] - p.p_particle[j]) / dy;
+        let expected = -rho_g * 0.5 * (p.phi[j] + p.phi[j + 1]);
+        // The face weight is first-order (docs/NUMERICS.md §3): the error is
+        // bounded by half the jump of φ across the face.
+        let bound = rho_g * (0.5 * (p.phi[j] - p.phi[j + 1]).abs() + 1e-12);
+        assert!(
+            (slope - expected).abs() <= bound,
+            "cell {j}: dP/dy {slope} vs {expected}"
+        );
+        checked += 1;
+    }
+    assert!(checked > 30, "only {checked} faces in the bed");
+}
+
+#[test]
+fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
+    // Loose: immediate surge, positive basal pore pressure, overshoot.
+    let (sim, out) = run(&["bed.phi0=0.562", "time.end=60"]);
+    let m0 = out.grain_volume_initial;
+    for s in &out.samples {
+        assert!(
+            ((s.grain_volume - m0) / m0).abs() < 1e-12,
+            "t = {}: grain volume {} vs {m0}",
+            s.t,
+            s.grain_volume
+        );
+    }
+    let v = sim.scales.velocity;
+    let peak = out.samples.iter().map(|s| s.u_surf).fold(0.0, f64::max);
+    let last = out.samples.last().unwrap();
+    let p_max = out
+        .samples
+        .iter()
+        .map(|s| s.p_bottom)
+        .fold(f64::MIN, f64::max);
+    assert!(p_max > 1.0, "loose bed: basal p max {p_max} Pa");
+    assert!(peak / v > 0.02, "loose bed: v* peak {}", peak / v);
+    let t_peak = out.samples.iter().find(|s| s.u_surf == peak).unwrap().t;
+    assert!(
+        t_peak < 30.0,
+        "loose bed: peak at {t_peak} s is not a surge"
+    );
+    assert!(
+        peak > 1.15 * last.u_surf,
+        "no overshoot: peak {peak}, at 60 s {}",
+        last.u_surf
+    );
+
+    // Dense: negative basal pore pressure and slow creep.
+    let (sim, out) = run(&["bed.phi0=0.592", "time.end=20"]);
+    for s in out.samples.iter().skip(1) {
+        assert!(
+            s.p_bottom < -1.0,
+            "dense bed: p_bottom {} at t = {}",
+            s.p_bottom,
+            s.t
+        );
+        assert!(
+            s.u_surf / sim.scales.velocity < 0.003,
+            "dense bed moves: {s:?}"
+        );
+    }
+    let m0 = out.grain_volume_initial;
+    assert!(((out.grain_volume_final - m0) / m0).abs() < 1e-12);
+}
+
+#[test]
+fn settling_and_static_initialisations_give_the_same_bed() {
+    let sets = ["bed.phi_pl0=0.575", "time.end=1e-6", "mesh.cells_y=125"];
+    let (_, stat) = run(&sets);
+    let mut settle = sets.to_vec();
+    settle.push("bed.init=settle");
+    let (sim, settled) = run(&settle);
+    let (a, b) = (&stat.initial, &settled.initial);
+    let cell = sim.case.mesh.height / 125.0;
+    assert!(
+        (a.phi0 - b.phi0).abs() < 2e-3,
+        "phi0 {} vs {}",
+        a.phi0,
+        b.phi0
+    );
+    assert!(
+        (a.h0 - b.h0).abs() <= 1.01 * cell,
+        "h0 {} vs {}",
+        a.h0,
+        b.h0
+    );
+    // Below the surface cells the profiles agree closely.
+    let (pa, pb) = (&stat.profiles[0], &settled.profiles[0]);
+    let top = pa.phi.iter().rposition(|&p| p > 0.55).unwrap();
+    for j in 0..top.saturating_sub(2) {
+        assert!(
+            (pa.phi[j] - pb.phi[j]).abs() < 2e-3,
+            "cell {j}: {} vs {}",
+            pa.phi[j],
+            pb.phi[j]
+        );
+    }
+}
+
+/// A uniform suspension at rest between the walls with a sine velocity
+/// profile, no gravity: the shear decays by (effective) viscous diffusion.
+fn decaying_shear(ny: usize, dt: f64) -> (Stepper, f64) {
+    let grid = Grid::column(ny, 0.03, 1.0, 3e-4);
+    let c = Closures::montella2021();
+    let disc = Discretisation::new(grid.clone(), c, [0.0, 0.0], false, 1.0);
+    let l = disc.layout;
+    let mut x = vec![0.0; l.len()];
+    for j in 0..l.ny {
+        let y = grid.y.centre(j) / 0.03;
+        x[l.idx(0, j, PHI)] = 0.3;
+        x[l.idx(0, j, PHI_PL)] = 0.55;
+        x[l.idx(0, j, US)] = 1e-3 * (std::f64::consts::PI * y).sin();
+        x[l.idx(0, j, UF)] = 1e-3 * (std::f64::consts::PI * y).sin();
+    }
+    let opts = StepperOptions {
+        tolerance: 0.1,
+        dt_initial: dt,
+        dt_max: dt,
+        ..StepperOptions::default()
+    };
+    (Stepper::new(disc, opts, 0.0, x), dt)
+}
+
+#[test]
+fn time_stepping_converges_at_second_order() {
+    let t_end = 2.0;
+    let u_mid = |dt: f64| {
+        let (mut s, dt) = decaying_shear(40, dt);
+        let n = (t_end / dt).round() as usize;
+        for _ in 0..n {
+            s.step(dt).expect("step");
+        }
+        assert_eq!(s.stats.steps, n, "steps were not fixed at {dt}");
+        assert!((s.t - t_end).abs() < 1e-12);
+        let l = s.disc.layout;
+        s.x[l.idx(0, 20, UF)]
+    };
+    let u: Vec<f64> = [0.2, 0.1, 0.05, 0.025]
+        .iter()
+        .map(|&dt| u_mid(dt))
+        .collect();
+    let orders: Vec<f64> = (0..2)
+        .map(|k| ((u[k] - u[k + 1]) / (u[k + 1] - u[k + 2])).abs().log2())
+        .collect();
+    assert!(u[3] < 0.9e-3, "the shear did not decay: {u:?}");
+    for o in &orders {
+        assert!((1.8..2.3).contains(o), "observed orders {orders:?} ({u:?})");
+    }
+}
+
+#[test]
+fn drag_relaxation_is_stable_and_exact_at_large_steps() {
+    // A uniform suspension (no contacts) with a slip, no gravity: drag
+    // relaxes the slip on τ ≈ 5 µs; steps of 1 ms ≫ τ must give the mixture
+    // velocity, without overshoot, conserving the mixture momentum.
+    // A tall column (3 m): the momentum the no-slip walls take out
+    // diffuses (through the regularised solid viscosity at P_min) only a few
+    // cells in 10 ms and the middle cell sees none of it.
+    let grid = Grid::column(60, 3.0, 1.0, 3e-4);
+    let c = Closures::montella2021();
+    let disc = Discretisation::new(grid, c.clone(), [0.0, 0.0], false, 1.0);
+    let l = disc.layout;
+    let (phi, us0) = (0.3, 1e-3);
+    let mut x = vec![0.0; l.len()];
+    for j in 0..l.ny {
+        x[l.idx(0, j, PHI)] = phi;
+        x[l.idx(0, j, PHI_PL)] = 0.55;
+        x[l.idx(0, j, US)] = us0;
+        x[l.idx(0, j, P_SS)] = 0.0;
+    }
+    let opts = StepperOptions {
+        tolerance: 0.1,
+        dt_initial: 1e-3,
+        dt_max: 1e-3,
+        ..StepperOptions::default()
+    };
+    let mut s = Stepper::new(disc, opts, 0.0, x);
+    let (ms, mf) = (phi * c.material.rho_s, (1.0 - phi) * c.material.rho_f);
+    let mixture = ms * us0 / (ms + mf);
+    let mid = l.ny / 2;
+    // BDF2 is L-stable but not monotone: a stiff mode left by the first
+    // (backward Euler) step of size h k ≫ 1 returns with the factor
+    // -1/(3 + 2 h k), a sub-percent, decaying undershoot.
+    let mut slip_prev = us0;
+    for n in 0..10 {
+        s.step(1.0).expect("step");
+        let (us, uf) = (s.x[l.idx(0, mid, US)], s.x[l.idx(0, mid, UF)]);
+        let slip = us - uf;
+        assert!(
+            slip.abs() < 0.01 * us0,
+            "step {n}: slip {slip:e} after {slip_prev:e}"
+        );
+        slip_prev = slip;
+        let momentum = ms * us + mf * uf;
+        assert!(
+            ((momentum - ms * us0) / (ms * us0)).abs() < 1e-12,
+            "mixture momentum {momentum} vs {}",
+            ms * us0
+        );
+    }
+    let (us, uf) = (s.x[l.idx(0, mid, US)], s.x[l.idx(0, mid, UF)]);
+    // The slip is gone (below 1e-9 of its start); the mixture velocity drifts at
+    // the 1e-9 level (momentum leaves through the no-slip walls of the
+    // column, and the linear solves are iterative).
+    assert!((us - uf).abs() < 1e-9 * us0, "slip {}", us - uf);
+    assert!(
+        ((us - mixture) / mixture).abs() < 1e-8,
+        "us {us} vs {mixture}"
+    );
+    assert_eq!(s.stats.rejected_newton, 0);
+    assert!(s.t > 5e-3, "steps of ~1 ms expected, reached t = {}", s.t);
+}
+
+#[test]
+fn runs_are_bit_identical() {
+    let a = run(&["bed.phi0=0.562", "time.end=2", "mesh.cells_y=125"]).1;
+    let b = run(&["bed.phi0=0.562", "time.end=2", "mesh.cells_y=125"]).1;
+    assert_eq!(
+        dilatant::output::timeseries_csv(&a.samples),
+        dilatant::output::timeseries_csv(&b.samples)
+    );
+    assert_eq!(
+        dilatant::output::profiles_csv(&a.profiles),
+        dilatant::output::profiles_csv(&b.profiles)
+    );
+}
