@@ -34,6 +34,16 @@ use crate::mesh::Grid;
 /// (see [`Discretisation::freeze_viscosity`]).
 const GHOST_PRESSURE_FACTOR: f64 = 10.0;
 
+/// Solid fraction below which a cell counts as dry: its shear-induced
+/// pressure relaxes to zero on [`DRY_TIME`], with the weight (1 - φ/φ_dry)².
+/// Without it, p_ss advected out of the bed surface into the ghost
+/// suspension (φ ~ 1e-5, where the physical relaxation K2 φ ‖D‖ is nil)
+/// stays, and its gradient drives a spurious upward jet of ghost grains
+/// (docs/NUMERICS.md §6).
+const DRY_PHI: f64 = 1e-3;
+/// Relaxation time of p_ss in dry cells [s].
+const DRY_TIME: f64 = 1e-3;
+
 /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
 const UPWIND_WIDTH: f64 = 1e-9;
 
@@ -848,6 +858,15 @@ impl Discretisation {
                     .grad(s.d_strain, &q.strain)
                     .grad(s.d_p_ss, &p_ss);
                 emit(r, sink, self.layout.idx(i, j, P_SS), -1.0, &src);
+                // Dry cells: no grains, no shear-induced pressure.
+                if phi.v < DRY_PHI {
+                    let gap = 1.0 - phi.v / DRY_PHI;
+                    let k = self.layout.idx(i, j, P_SS);
+                    r[k] += p_ss.v * gap * gap / DRY_TIME;
+                    sink.add(k, k as u32, gap * gap / DRY_TIME);
+                    let dphi = -2.0 * p_ss.v * gap / (DRY_PHI * DRY_TIME);
+                    sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
+                }
                 if cell == self.p_ref_cell {
                     let k = self.layout.idx(i, j, P);
                     r[k] += x[k];
