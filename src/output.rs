@@ -257,7 +257,7 @@ impl RunDir {
             &timeseries_csv(&out.samples),
         )?;
         write_atomic(&self.dir.join("profiles.csv"), &profiles_csv(&out.profiles))?;
-        if out.stopped.is_some() {
+        if matches!(out.stopped, Some(Stop::Failed { .. })) {
             write_atomic(
                 &self.dir.join("failure_state.csv"),
                 &profiles_csv(std::slice::from_ref(&out.final_profile)),

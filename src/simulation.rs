@@ -321,8 +321,13 @@ impl Simulation {
                 last_sample_t = stepper.t;
             }
         }
+        if samples.last().is_some_and(|s| s.t < stepper.t) {
+            let s = self.sample(&stepper, h0);
+            observer.sample(&s);
+            samples.push(s);
+        }
         let final_profile = self.profile(&stepper.x, stepper.t, h0);
-        if stopped.is_none() && profiles.last().is_none_or(|p| p.t < stepper.t) {
+        if profiles.last().is_none_or(|p| p.t < stepper.t) {
             observer.profile(&final_profile);
             profiles.push(final_profile.clone());
         }
