@@ -603,12 +603,7 @@ impl Case {
         range("solver.tolerance", s.tolerance, 1e-10, 0.1)?;
         positive("solver.dt_max", s.dt_max)?;
         positive("solver.dt_min", s.dt_min)?;
-        open_range(
-            "solver.dt_initial",
-            s.dt_initial,
-            s.dt_min,
-            s.dt_max * (1.0 + 1e-12),
-        )?;
+        range("solver.dt_initial", s.dt_initial, s.dt_min, s.dt_max)?;
         range("solver.newton_fraction", s.newton_fraction, 1e-6, 1.0)?;
         if s.newton_max_iter < 2 || s.newton_max_iter > 100 {
             return Err((

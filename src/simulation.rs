@@ -136,6 +136,8 @@ pub struct Simulation {
     pub scales: Scales,
     /// Raised by a signal handler to stop at the next step.
     pub interrupt: Arc<AtomicBool>,
+    /// φ_pl,0, found once.
+    plastic_fraction: std::sync::OnceLock<Result<f64, String>>,
 }
 
 impl Simulation {
@@ -161,6 +163,7 @@ impl Simulation {
             grid,
             scales,
             interrupt: Arc::new(AtomicBool::new(false)),
+            plastic_fraction: std::sync::OnceLock::new(),
         }
     }
 
@@ -189,6 +192,12 @@ impl Simulation {
 
     /// φ_pl,0 of the case: given, or found from φ0 on the static bed.
     pub fn plastic_fraction(&self) -> Result<f64, String> {
+        self.plastic_fraction
+            .get_or_init(|| self.find_plastic_fraction())
+            .clone()
+    }
+
+    fn find_plastic_fraction(&self) -> Result<f64, String> {
         let b = &self.case.bed;
         if let Some(phi_pl) = b.phi_pl0 {
             return Ok(phi_pl);

@@ -448,29 +448,33 @@ impl Stepper {
             std::mem::swap(&mut self.trial, &mut self.cand);
             std::mem::swap(&mut self.r, &mut self.r_cand);
         }
-        if std::env::var_os("DILATANT_DEBUG_SUMMARY").is_some() {
-            let l = self.disc.layout;
-            let (mut worst, mut at) = (0.0f64, 0usize);
-            for k in 0..self.delta.len() {
-                let e = (self.delta[k] / self.weights[k]).abs();
-                if self.error_mask[k] && e > worst {
-                    worst = e;
-                    at = k;
-                }
-            }
-            let (i, j, var) = l.locate(at);
-            eprintln!(
-                "SUMMARY newton {} ({i},{j}) phi {:.3} ratio {:.2e} wrms {:.2e}",
-                super::layout::NAMES[var],
-                self.trial[l.idx(i, j, PHI)],
-                worst,
-                self.wrms(&self.delta)
-            );
-        }
+        let (field, i, j, ratio) = self.worst_update(false);
         Err(format!(
-            "Newton did not converge in {} iterations",
+            "Newton did not converge in {} iterations; largest update: {field} in cell ({i}, {j}) \
+             at {ratio:.2e} × its tolerance",
             self.opts.newton_max_iter
         ))
+    }
+
+    /// The unknown with the largest weighted Newton update: (field, i, j, ratio).
+    /// With `masked`, only the unknowns of the error norm count.
+    fn worst_update(&self, masked: bool) -> (&'static str, usize, usize, f64) {
+        let (mut worst, mut at) = (0.0f64, 0usize);
+        for k in 0..self.delta.len() {
+            if masked && !self.error_mask[k] {
+                continue;
+            }
+            let e = (self.delta[k] / self.weights[k]).abs();
+            if e > worst || !e.is_finite() {
+                worst = e;
+                at = k;
+                if !e.is_finite() {
+                    break;
+                }
+            }
+        }
+        let (i, j, var) = self.disc.layout.locate(at);
+        (super::layout::NAMES[var], i, j, worst)
     }
 
     /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
@@ -612,12 +616,13 @@ impl Stepper {
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let mut h = self.dt.min(h_limit).min(self.opts.dt_max);
         let mut failures = 0;
+        let mut last_reason = String::from("the first attempt was already below dt_min");
         loop {
             if h < self.opts.dt_min {
                 return Err(StepError::StepCollapse {
                     t: self.t,
                     dt_min: self.opts.dt_min,
-                    reason: "repeated rejections".into(),
+                    reason: last_reason,
                 });
             }
             match self.attempt(h) {
@@ -647,6 +652,11 @@ impl Stepper {
                 }
                 Attempt::Rejected { error } => {
                     self.stats.rejected_error += 1;
+                    let (field, i, j, ratio) = self.worst_update(true);
+                    last_reason = format!(
+                        "local error {error:.2e} × tolerance; largest: {field} in cell ({i}, {j}) \
+                         at {ratio:.2e} × its weight"
+                    );
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
                 }
                 Attempt::NewtonFailed(reason) => {
