@@ -265,6 +265,8 @@ pub struct TimeCase {
     pub profiles: Vec<f64>,
     /// Smallest interval between two time-series rows [s].
     pub sample_interval: f64,
+    /// Simulated time between checkpoints (and output flushes) [s].
+    pub checkpoint_interval: f64,
 }
 
 impl Default for TimeCase {
@@ -273,6 +275,7 @@ impl Default for TimeCase {
             end: 600.0,
             profiles: vec![],
             sample_interval: 0.05,
+            checkpoint_interval: 60.0,
         }
     }
 }
@@ -589,6 +592,7 @@ impl Case {
         let t = &self.time;
         positive("time.end", t.end)?;
         positive("time.sample_interval", t.sample_interval)?;
+        positive("time.checkpoint_interval", t.checkpoint_interval)?;
         for (k, &tp) in t.profiles.iter().enumerate() {
             // Times after `time.end` are skipped (so `--set time.end=...`
             // can shorten a case), negative ones are an error.

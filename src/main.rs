@@ -11,8 +11,8 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use dilatant::case::Case;
-use dilatant::output::RunDir;
-use dilatant::simulation::{Observer, Simulation, Stage, Stop};
+use dilatant::output::{CHECKPOINT_FILE, RunDir, RunDirError};
+use dilatant::simulation::{Checkpoint, Observer, Simulation, Stage, Stop};
 
 #[derive(Parser)]
 #[command(
@@ -28,8 +28,16 @@ struct Cli {
 enum Command {
     /// Run a case and write its outputs.
     Run {
-        /// Case file (TOML).
-        case: PathBuf,
+        /// Case file (TOML); optional with --resume (the checkpoint holds it).
+        #[arg(required_unless_present = "resume")]
+        case: Option<PathBuf>,
+        /// Continue the run whose checkpoint is in DIR (bit-identical to an
+        /// uninterrupted run).
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "set"])]
+        resume: Option<PathBuf>,
+        /// Overwrite an output directory that holds another case's results.
+        #[arg(long)]
+        force: bool,
         /// Output directory [default: runs/<case name>/].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -62,10 +70,21 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run {
             case,
+            resume,
+            force,
             out,
             set,
             quiet,
-        } => run(&case, out, &set, quiet),
+        } => match resume {
+            Some(dir) => resume_run(case.as_deref(), &dir, quiet),
+            None => run(
+                case.as_deref().expect("clap: case or --resume"),
+                out,
+                &set,
+                quiet,
+                force,
+            ),
+        },
         Command::Check { case, set } => match Case::load(&case, &set) {
             Ok(c) => {
                 let sim = Simulation::new(c);
@@ -94,10 +113,12 @@ fn bad_input(message: &str) -> ExitCode {
     ExitCode::from(2)
 }
 
-/// Progress bar on a terminal; nothing otherwise.
+/// Progress bar on a terminal; nothing otherwise. Writes checkpoints when
+/// it has a run directory.
 struct Progress {
     bar: Option<ProgressBar>,
     stage: Option<Stage>,
+    dir: Option<RunDir>,
 }
 
 impl Progress {
@@ -111,11 +132,24 @@ impl Progress {
             );
             bar
         });
-        Progress { bar, stage: None }
+        Progress {
+            bar,
+            stage: None,
+            dir: None,
+        }
     }
 }
 
 impl Observer for Progress {
+    fn checkpoint(&mut self, c: &Checkpoint) -> Result<(), String> {
+        match &self.dir {
+            Some(d) => d
+                .write_checkpoint(c)
+                .map_err(|e| format!("cannot write a checkpoint in {}: {e}", d.dir.display())),
+            None => Ok(()),
+        }
+    }
+
     fn progress(&mut self, stage: Stage, t: f64, t_end: f64, dt: f64) {
         let Some(bar) = &self.bar else { return };
         if self.stage != Some(stage) {
@@ -131,7 +165,7 @@ impl Observer for Progress {
     }
 }
 
-fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool) -> ExitCode {
+fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool, force: bool) -> ExitCode {
     let case = match Case::load(path, set) {
         Ok(c) => c,
         Err(e) => return bad_input(&e.to_string()),
@@ -141,33 +175,75 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool) -> ExitCo
     if let Err(e) = sim.plastic_fraction() {
         return bad_input(&format!("{}: {e}", path.display()));
     }
+    let run_dir = match RunDir::create(&dir, &sim, force) {
+        Ok(d) => d,
+        Err(e @ RunDirError::OtherCase(_)) => return bad_input(&e.to_string()),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    if let Err(e) = run_dir.write_case(&sim) {
+        eprintln!("error: cannot write to {}: {e}", dir.display());
+        return ExitCode::from(1);
+    }
+    execute(&sim, run_dir, None, quiet)
+}
+
+fn resume_run(case: Option<&Path>, dir: &Path, quiet: bool) -> ExitCode {
+    let run_dir = RunDir::open(dir);
+    let checkpoint = match run_dir.read_checkpoint() {
+        Ok(c) => c,
+        Err(e) => return bad_input(&e),
+    };
+    let case = match case {
+        Some(path) => match Case::load(path, &[]) {
+            Ok(c) => c,
+            Err(e) => return bad_input(&e.to_string()),
+        },
+        None => match Case::parse(
+            &checkpoint.case,
+            &dir.join(CHECKPOINT_FILE).display().to_string(),
+            "case",
+            &[],
+        ) {
+            Ok(c) => c,
+            Err(e) => return bad_input(&format!("the checkpoint's case is not valid: {e}")),
+        },
+    };
+    let sim = Simulation::new(case);
+    if !quiet {
+        println!(
+            "resuming {} at t = {} s after the tilt",
+            sim.case.name, checkpoint.stepper.t
+        );
+    }
+    execute(&sim, run_dir, Some(checkpoint), quiet)
+}
+
+fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet: bool) -> ExitCode {
+    let dir = run_dir.dir.clone();
     let flag = sim.interrupt.clone();
     if let Err(e) =
         ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
     {
         eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
     }
-    let run_dir = match RunDir::create(&dir).and_then(|d| d.write_case(&sim).map(|_| d)) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("error: cannot write to {}: {e}", dir.display());
-            return ExitCode::from(1);
-        }
-    };
     let start = Instant::now();
     let mut progress = Progress::new(!quiet);
-    let outcome = match sim.run(&mut progress) {
+    progress.dir = Some(RunDir::open(&dir));
+    let outcome = match sim.run_from(&mut progress, resume) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(1);
+            return ExitCode::from(if e.contains("checkpoint") { 2 } else { 1 });
         }
     };
     if let Some(bar) = &progress.bar {
         bar.finish_and_clear();
     }
     let wall = start.elapsed().as_secs_f64();
-    let summary = match run_dir.write_outcome(&sim, &outcome, wall) {
+    let summary = match run_dir.write_outcome(sim, &outcome, wall) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: cannot write outputs to {}: {e}", dir.display());
@@ -202,19 +278,25 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool) -> ExitCo
         println!("  outputs in {}", dir.display());
     }
     match outcome.stopped {
-        None => ExitCode::SUCCESS,
+        None => {
+            // A finished run needs no checkpoint.
+            let _ = std::fs::remove_file(dir.join(CHECKPOINT_FILE));
+            ExitCode::SUCCESS
+        }
         Some(Stop::Interrupted { t }) => {
             eprintln!(
-                "interrupted at t = {t} s; outputs so far are in {}",
-                dir.display()
+                "interrupted at t = {t} s; outputs so far are in {d}\n  \
+                 continue with: dilatant run --resume {d}",
+                d = dir.display()
             );
             ExitCode::from(130)
         }
         Some(Stop::Failed { error, stage }) => {
             eprintln!(
                 "error: the run failed in the {stage:?} stage: {error}\n  \
-                 state at failure: {}",
-                dir.join("failure_state.csv").display()
+                 state at failure: {} (last good state: {})",
+                dir.join("failure_state.csv").display(),
+                dir.join(CHECKPOINT_FILE).display()
             );
             ExitCode::from(1)
         }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::simulation::{Outcome, Profile, Sample, Simulation, Stop};
+use crate::simulation::{Checkpoint, Outcome, Profile, Sample, Simulation, Stop};
 
 /// Header of `timeseries.csv`.
 pub const TIMESERIES_HEADER: [&str; 14] = [
@@ -59,13 +59,25 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(contents)?;
-        f.sync_all()?;
+        f.sync_all()
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
     }
-    std::fs::rename(&tmp, path)
+    std::fs::rename(&tmp, path)?;
+    // Make the rename durable (best effort: not every filesystem allows it).
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }
+
+/// Name of the checkpoint file in a run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 
 fn fmt(v: f64) -> String {
     // Shortest representation that round-trips: bit-exact, deterministic.
@@ -222,25 +234,79 @@ impl Summary {
     }
 }
 
+/// First line of `case.resolved.toml`.
+const RESOLVED_HEADER: &str = "# Resolved by dilatant: every key with its value.\n";
+
+fn strip_header(text: &str) -> &str {
+    text.strip_prefix(RESOLVED_HEADER).unwrap_or(text)
+}
+
 /// The files of one run directory.
 pub struct RunDir {
     pub dir: PathBuf,
 }
 
+/// Why a run directory cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    #[error(
+        "{0} holds the results of a different case (its case.resolved.toml differs); \
+         choose another --out directory or pass --force to overwrite"
+    )]
+    OtherCase(PathBuf),
+    #[error("cannot use {0}: {1}")]
+    Io(PathBuf, std::io::Error),
+}
+
 impl RunDir {
-    pub fn create(dir: &Path) -> std::io::Result<RunDir> {
-        std::fs::create_dir_all(dir)?;
+    /// Creates `dir`, refusing one that holds another case's results
+    /// unless `force`.
+    pub fn create(dir: &Path, sim: &Simulation, force: bool) -> Result<RunDir, RunDirError> {
+        let io = |e| RunDirError::Io(dir.to_path_buf(), e);
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let resolved = dir.join("case.resolved.toml");
+        if !force
+            && let Ok(old) = std::fs::read_to_string(&resolved)
+            && strip_header(&old) != sim.case.to_toml()
+        {
+            return Err(RunDirError::OtherCase(dir.to_path_buf()));
+        }
         Ok(RunDir {
             dir: dir.to_path_buf(),
         })
     }
 
+    /// Opens an existing run directory to resume from.
+    pub fn open(dir: &Path) -> RunDir {
+        RunDir {
+            dir: dir.to_path_buf(),
+        }
+    }
+
+    pub fn read_checkpoint(&self) -> Result<Checkpoint, String> {
+        let path = self.dir.join(CHECKPOINT_FILE);
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        serde_json::from_str(&text)
+            .map_err(|e| format!("{} is not a valid checkpoint: {e}", path.display()))
+    }
+
+    /// Writes the checkpoint and flushes the outputs it holds.
+    pub fn write_checkpoint(&self, cp: &Checkpoint) -> std::io::Result<()> {
+        let json = serde_json::to_vec(cp).expect("plain data");
+        write_atomic(&self.dir.join(CHECKPOINT_FILE), &json)?;
+        write_atomic(
+            &self.dir.join("timeseries.csv"),
+            &timeseries_csv(&cp.run.samples),
+        )?;
+        write_atomic(
+            &self.dir.join("profiles.csv"),
+            &profiles_csv(&cp.run.profiles),
+        )
+    }
+
     pub fn write_case(&self, sim: &Simulation) -> std::io::Result<()> {
-        let text = format!(
-            "# Resolved by dilatant {}: every key with its value.\n{}",
-            env!("CARGO_PKG_VERSION"),
-            sim.case.to_toml()
-        );
+        let text = format!("{RESOLVED_HEADER}{}", sim.case.to_toml());
         write_atomic(&self.dir.join("case.resolved.toml"), text.as_bytes())
     }
 

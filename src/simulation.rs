@@ -13,7 +13,8 @@ use crate::solver::init::{
     Suspension, bed_for_phi0, bed_height_and_phi, state_from_rows, static_bed,
 };
 use crate::solver::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
-use crate::solver::stepper::{Stats, StepError, Stepper, StepperOptions};
+use crate::solver::stepper::{Stats, StepError, Stepper, StepperOptions, StepperState};
+use serde::{Deserialize, Serialize};
 
 /// Width of the periodic column [m] (any value: nothing varies along x).
 const COLUMN_WIDTH: f64 = 3e-4;
@@ -36,7 +37,7 @@ pub struct Scales {
 }
 
 /// One row of the time series.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     /// Time after the tilt [s].
     pub t: f64,
@@ -58,7 +59,7 @@ pub struct Sample {
 }
 
 /// Profiles of one state at cell centres.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Profile {
     pub t: f64,
     pub t_star: f64,
@@ -80,7 +81,7 @@ pub struct Profile {
 }
 
 /// The bed at the tilt.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct InitialBed {
     pub phi_pl0: f64,
     pub phi0: f64,
@@ -89,8 +90,38 @@ pub struct InitialBed {
     pub settle_stats: Stats,
 }
 
+/// Format version of checkpoints: the crate version (a checkpoint is only
+/// guaranteed to continue bit-identically with the build that wrote it).
+pub const CHECKPOINT_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The driver's own progress through a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    pub initial: InitialBed,
+    pub grain_volume_initial: f64,
+    pub samples: Vec<Sample>,
+    pub profiles: Vec<Profile>,
+    pub next_profile: usize,
+    pub last_sample_t: f64,
+    pub next_checkpoint: f64,
+}
+
+/// A resumable snapshot of an avalanche stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub version: String,
+    /// The resolved case, as written to `case.resolved.toml`.
+    pub case: String,
+    pub run: RunState,
+    pub stepper: StepperState,
+}
+
 /// What a run hands to its observer.
 pub trait Observer {
+    /// A checkpoint to store (periodically, and when a run stops early).
+    fn checkpoint(&mut self, _c: &Checkpoint) -> Result<(), String> {
+        Ok(())
+    }
     /// Called after every accepted step (stage, time in the stage, step).
     fn progress(&mut self, _stage: Stage, _t: f64, _t_end: f64, _dt: f64) {}
     /// A new time-series row.
@@ -224,8 +255,13 @@ impl Simulation {
         })
     }
 
-    /// Runs the case to its end, an interrupt, or a failure.
+    /// Runs the case from the start to its end, an interrupt, or a failure.
     pub fn run(&self, observer: &mut dyn Observer) -> Result<Outcome, String> {
+        self.run_from(observer, None)
+    }
+
+    /// The initial bed and the stepper positioned at the tilt.
+    fn start(&self, observer: &mut dyn Observer) -> Result<(Stepper, InitialBed, f64), String> {
         let phi_pl0 = self.plastic_fraction()?;
         let layout = Layout::new(&self.grid);
         let g = self.case.physics.gravity;
@@ -252,7 +288,9 @@ impl Simulation {
             let t_end = self.case.bed.settle_time;
             while stepper.t < t_end {
                 if self.interrupt.load(Ordering::Relaxed) {
-                    return Err("interrupted during the settling stage; nothing written".into());
+                    return Err("interrupted during the settling stage; no checkpoint \
+                                (rerun the case to start again)"
+                        .into());
                 }
                 if let Err(e) = stepper.step(t_end - stepper.t) {
                     return Err(format!("settling stage failed: {e}"));
@@ -260,8 +298,6 @@ impl Simulation {
                 observer.progress(Stage::Settling, stepper.t, t_end, stepper.dt);
             }
             settle_stats = stepper.stats;
-            // The bed is at rest: p, velocities and p_ss are zero up to the
-            // settling residue; the avalanche starts from that state.
         }
         let phi_rows = column(&layout, &stepper.x, PHI);
         let (h0, phi0) = bed_height_and_phi(&self.grid, &phi_rows, self.case.bed.phi_top);
@@ -273,38 +309,72 @@ impl Simulation {
             settle_stats,
         };
         let grain_volume_initial = self.grain_volume(&stepper.x);
-
         // Tilt: keep every field, switch dilatancy on.
         let disc = self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
         stepper.restart(disc, self.case.solver.dt_initial);
         stepper.t = 0.0;
         stepper.stats = Stats::default();
+        Ok((stepper, initial, grain_volume_initial))
+    }
 
+    /// Runs from the start, or from a checkpoint of this case.
+    pub fn run_from(
+        &self,
+        observer: &mut dyn Observer,
+        resume: Option<Checkpoint>,
+    ) -> Result<Outcome, String> {
         let t_end = self.case.time.end;
         let mut profile_times: Vec<f64> = self.case.time.profiles.clone();
         profile_times.retain(|&t| t <= t_end);
         profile_times.sort_by(f64::total_cmp);
         profile_times.dedup();
-        let mut next_profile = 0;
-        let mut samples = Vec::new();
-        let mut profiles = Vec::new();
-        let first = self.sample(&stepper, h0);
-        observer.sample(&first);
-        samples.push(first);
-        let mut last_sample_t = 0.0;
-        while next_profile < profile_times.len() && profile_times[next_profile] <= 0.0 {
-            let p = self.profile(&stepper.x, 0.0, h0);
-            observer.profile(&p);
-            profiles.push(p);
-            next_profile += 1;
-        }
+        let (mut stepper, mut run) = match resume {
+            None => {
+                let (stepper, initial, grain_volume_initial) = self.start(observer)?;
+                let h0 = initial.h0;
+                let mut run = RunState {
+                    initial,
+                    grain_volume_initial,
+                    samples: Vec::new(),
+                    profiles: Vec::new(),
+                    next_profile: 0,
+                    last_sample_t: 0.0,
+                    next_checkpoint: self.case.time.checkpoint_interval,
+                };
+                let first = self.sample(&stepper, h0);
+                observer.sample(&first);
+                run.samples.push(first);
+                while run.next_profile < profile_times.len()
+                    && profile_times[run.next_profile] <= 0.0
+                {
+                    let p = self.profile(&stepper.x, 0.0, h0);
+                    observer.profile(&p);
+                    run.profiles.push(p);
+                    run.next_profile += 1;
+                }
+                (stepper, run)
+            }
+            Some(cp) => {
+                self.accepts(&cp)?;
+                let disc =
+                    self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
+                let x = cp.stepper.x.clone();
+                let mut stepper = Stepper::new(disc, self.stepper_options(), cp.stepper.t, x);
+                stepper.restore(cp.stepper)?;
+                (stepper, cp.run)
+            }
+        };
+        let h0 = run.initial.h0;
         let mut stopped = None;
         while stepper.t < t_end * (1.0 - 1e-14) {
             if self.interrupt.load(Ordering::Relaxed) {
                 stopped = Some(Stop::Interrupted { t: stepper.t });
                 break;
             }
-            let target = profile_times.get(next_profile).copied().unwrap_or(t_end);
+            let target = profile_times
+                .get(run.next_profile)
+                .copied()
+                .unwrap_or(t_end);
             if let Err(error) = stepper.step(target - stepper.t) {
                 stopped = Some(Stop::Failed {
                     stage: Stage::Avalanche,
@@ -313,23 +383,38 @@ impl Simulation {
                 break;
             }
             observer.progress(Stage::Avalanche, stepper.t, t_end, stepper.dt);
-            let at_profile = next_profile < profile_times.len()
-                && stepper.t >= profile_times[next_profile] * (1.0 - 1e-12);
+            let at_profile = run.next_profile < profile_times.len()
+                && stepper.t >= profile_times[run.next_profile] * (1.0 - 1e-12);
             if at_profile {
                 let p = self.profile(&stepper.x, stepper.t, h0);
                 observer.profile(&p);
-                profiles.push(p);
-                next_profile += 1;
+                run.profiles.push(p);
+                run.next_profile += 1;
             }
             let finished = stepper.t >= t_end * (1.0 - 1e-14);
-            if finished || at_profile || stepper.t - last_sample_t >= self.case.time.sample_interval
+            if finished
+                || at_profile
+                || stepper.t - run.last_sample_t >= self.case.time.sample_interval
             {
                 let s = self.sample(&stepper, h0);
                 observer.sample(&s);
-                samples.push(s);
-                last_sample_t = stepper.t;
+                run.samples.push(s);
+                run.last_sample_t = stepper.t;
+            }
+            if !finished && stepper.t >= run.next_checkpoint {
+                while run.next_checkpoint <= stepper.t {
+                    run.next_checkpoint += self.case.time.checkpoint_interval;
+                }
+                observer.checkpoint(&self.checkpoint(&stepper, &run))?;
             }
         }
+        if stopped.is_some() {
+            // The last good state, before any sample of it is added, so that
+            // a resumed run continues exactly as an uninterrupted one.
+            observer.checkpoint(&self.checkpoint(&stepper, &run))?;
+        }
+        let mut samples = run.samples;
+        let mut profiles = run.profiles;
         if samples.last().is_some_and(|s| s.t < stepper.t) {
             let s = self.sample(&stepper, h0);
             observer.sample(&s);
@@ -341,15 +426,43 @@ impl Simulation {
             profiles.push(final_profile.clone());
         }
         Ok(Outcome {
-            initial,
+            initial: run.initial,
             samples,
             profiles,
             stats: stepper.stats,
-            grain_volume_initial,
+            grain_volume_initial: run.grain_volume_initial,
             grain_volume_final: self.grain_volume(&stepper.x),
             stopped,
             final_profile,
         })
+    }
+
+    fn checkpoint(&self, stepper: &Stepper, run: &RunState) -> Checkpoint {
+        Checkpoint {
+            version: CHECKPOINT_VERSION.into(),
+            case: self.case.to_toml(),
+            run: run.clone(),
+            stepper: stepper.state(),
+        }
+    }
+
+    /// Refuses a checkpoint of another case or version.
+    fn accepts(&self, cp: &Checkpoint) -> Result<(), String> {
+        if cp.version != CHECKPOINT_VERSION {
+            return Err(format!(
+                "the checkpoint was written by dilatant {} (this is {CHECKPOINT_VERSION}); \
+                 rerun the case from the start",
+                cp.version
+            ));
+        }
+        if cp.case != self.case.to_toml() {
+            return Err(
+                "the checkpoint belongs to a different case (its resolved case differs \
+                        from this one); resume with the case stored in the checkpoint"
+                    .into(),
+            );
+        }
+        Ok(())
     }
 
     /// ∫φ dy [m].

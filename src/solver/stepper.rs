@@ -55,6 +55,9 @@ impl Default for StepperOptions {
 /// Pressure scale of the φ_pl error weight [Pa].
 const PRESSURE_SCALE: f64 = 1.0;
 
+/// Largest negative φ accepted as round-off.
+const PHI_UNDERSHOOT: f64 = 1e-9;
+
 /// Backtracking halvings tried per Newton update.
 const LINE_SEARCH_HALVINGS: usize = 10;
 
@@ -68,7 +71,7 @@ fn merit(r: &[f64], scale: &[f64]) -> f64 {
 }
 
 /// Counters for reports and budgets.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Stats {
     pub steps: usize,
     pub rejected_error: usize,
@@ -84,11 +87,23 @@ pub struct Stats {
 pub enum StepError {
     #[error("time step fell below {dt_min:e} s at t = {t} s (last failure: {reason})")]
     StepCollapse { t: f64, dt_min: f64, reason: String },
-    #[error("non-finite {field} in cell ({i}, {j}) at t = {t} s")]
+    #[error("non-finite {field} in cell ({i}, {j}) at y = {y:.4e} m, t = {t} s")]
     NonFinite {
         field: &'static str,
         i: usize,
         j: usize,
+        y: f64,
+        t: f64,
+    },
+    #[error(
+        "{field} = {value:e} outside [0, phi_rcp) in cell ({i}, {j}) at y = {y:.4e} m, t = {t} s"
+    )]
+    OutOfRange {
+        field: &'static str,
+        i: usize,
+        j: usize,
+        y: f64,
+        value: f64,
         t: f64,
     },
     #[error("linear solver failed at t = {t} s: {source}")]
@@ -99,6 +114,23 @@ enum Attempt {
     Accepted { error: f64 },
     Rejected { error: f64 },
     NewtonFailed(String),
+}
+
+/// Everything that determines the continuation of a stage: restoring it
+/// into a stepper of the same discretisation continues bit-identically.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepperState {
+    pub t: f64,
+    pub x: Vec<f64>,
+    pub prev: Vec<f64>,
+    pub prev2: Vec<f64>,
+    pub h_prev: f64,
+    pub h_prev2: f64,
+    pub history: usize,
+    pub dt: f64,
+    pub rescue_level: i32,
+    pub rescue_age: usize,
+    pub stats: Stats,
 }
 
 /// Integrates one stage of the model in time.
@@ -686,6 +718,46 @@ impl Stepper {
         }
     }
 
+    /// The state to checkpoint.
+    pub fn state(&self) -> StepperState {
+        StepperState {
+            t: self.t,
+            x: self.x.clone(),
+            prev: self.prev.clone(),
+            prev2: self.prev2.clone(),
+            h_prev: self.h_prev,
+            h_prev2: self.h_prev2,
+            history: self.history,
+            dt: self.dt,
+            rescue_level: self.rescue_level,
+            rescue_age: self.rescue_age,
+            stats: self.stats,
+        }
+    }
+
+    /// Continues from a checkpointed state (same discretisation).
+    pub fn restore(&mut self, s: StepperState) -> Result<(), String> {
+        let n = self.x.len();
+        if s.x.len() != n || s.prev.len() != n || s.prev2.len() != n {
+            return Err(format!(
+                "the checkpoint holds {} unknowns, this case has {n}",
+                s.x.len()
+            ));
+        }
+        self.t = s.t;
+        self.x = s.x;
+        self.prev = s.prev;
+        self.prev2 = s.prev2;
+        self.h_prev = s.h_prev;
+        self.h_prev2 = s.h_prev2;
+        self.history = s.history;
+        self.dt = s.dt;
+        self.stats = s.stats;
+        self.set_rescue(s.rescue_level);
+        self.rescue_age = s.rescue_age;
+        Ok(())
+    }
+
     fn set_rescue(&mut self, level: i32) {
         self.rescue_level = level;
         self.rescue_age = 0;
@@ -694,13 +766,27 @@ impl Stepper {
 
     fn check_finite(&self) -> Result<(), StepError> {
         let l = self.disc.layout;
-        for (k, v) in self.trial.iter().enumerate() {
+        let phi_rcp = self.disc.closures.contact.phi_rcp;
+        for (k, &v) in self.trial.iter().enumerate() {
+            let (i, j, var) = l.locate(k);
+            let y = self.disc.grid.y.centre(j);
             if !v.is_finite() {
-                let (i, j, var) = l.locate(k);
                 return Err(StepError::NonFinite {
                     field: super::layout::NAMES[var],
                     i,
                     j,
+                    y,
+                    t: self.t,
+                });
+            }
+            // φ may undershoot zero by round-off of the flux balance.
+            if var == PHI && !(-PHI_UNDERSHOOT..phi_rcp).contains(&v) {
+                return Err(StepError::OutOfRange {
+                    field: "phi",
+                    i,
+                    j,
+                    y,
+                    value: v,
                     t: self.t,
                 });
             }

@@ -1,0 +1,196 @@
+//! Checkpoints and resume: an interrupted and resumed run writes the same
+//! bytes as an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus};
+use std::time::Duration;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dilatant"))
+}
+
+fn case_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/fig2_phi0_0.562.toml")
+}
+
+const SETS: [&str; 6] = [
+    "--set",
+    "time.end=40",
+    "--set",
+    "time.checkpoint_interval=3",
+    "--set",
+    "time.profiles=[0.5, 5.0, 20.0]",
+];
+
+fn run_to_end(dir: &Path, out: &str) {
+    let status = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(["--out", out, "--quiet"])
+        .args(SETS)
+        .current_dir(dir)
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// Starts a run and sends `signal` once it has written its first checkpoint.
+fn run_and_signal(dir: &Path, out: &str, signal: &str) -> ExitStatus {
+    let mut child = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(["--out", out, "--quiet"])
+        .args(SETS)
+        .current_dir(dir)
+        .spawn()
+        .unwrap();
+    let checkpoint = dir.join(out).join("checkpoint.json");
+    for _ in 0..3000 {
+        if checkpoint.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(checkpoint.exists(), "no checkpoint was written");
+    Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    child.wait().unwrap()
+}
+
+fn resume(dir: &Path, out: &str) -> std::process::Output {
+    bin()
+        .args(["run", "--resume", out, "--quiet"])
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn read(path: PathBuf) -> Vec<u8> {
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn sigterm_then_resume_is_bit_identical_to_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_to_end(d, "whole");
+    let status = run_and_signal(d, "split", "-TERM");
+    assert_eq!(status.code(), Some(130), "SIGTERM exit code");
+    // A crash in the middle of the next checkpoint write leaves a temp file;
+    // the previous checkpoint is still the one read.
+    std::fs::write(
+        d.join("split/.checkpoint.json.tmp999"),
+        b"{\"version\": \"0.1.0\", \"ca",
+    )
+    .unwrap();
+    let out = resume(d, "split");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for file in ["timeseries.csv", "profiles.csv", "case.resolved.toml"] {
+        assert!(
+            read(d.join("whole").join(file)) == read(d.join("split").join(file)),
+            "{file} differs after resume"
+        );
+    }
+    // A finished run leaves no checkpoint behind.
+    assert!(!d.join("split/checkpoint.json").exists());
+}
+
+#[test]
+fn a_checkpoint_of_another_case_or_version_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let status = run_and_signal(d, "run", "-INT");
+    assert_eq!(status.code(), Some(130));
+    // Another case given with --resume.
+    let other = d.join("other.toml");
+    std::fs::write(&other, "[physics]\nslope_deg = 28\n").unwrap();
+    let out = bin()
+        .arg("run")
+        .arg(&other)
+        .args(["--resume", "run", "--quiet"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("different case"));
+    // Another version.
+    let path = d.join("run/checkpoint.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let version = format!("\"version\":\"{}\"", env!("CARGO_PKG_VERSION"));
+    assert!(text.contains(&version));
+    std::fs::write(&path, text.replace(&version, "\"version\":\"0.0.0-old\"")).unwrap();
+    let out = resume(d, "run");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0.0.0-old"));
+    // A corrupt checkpoint.
+    std::fs::write(&path, "{ not json").unwrap();
+    let out = resume(d, "run");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a valid checkpoint"));
+}
+
+#[test]
+fn run_refuses_to_overwrite_another_case_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let short = ["--set", "time.end=0.5", "--quiet", "--out", "out"];
+    let first = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(short)
+        .current_dir(d)
+        .status()
+        .unwrap();
+    assert!(first.success());
+    let before = read(d.join("out/summary.json"));
+    let other = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(short)
+        .args(["--set", "physics.slope_deg=28"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(other.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("--force"));
+    assert_eq!(
+        read(d.join("out/summary.json")),
+        before,
+        "results were touched"
+    );
+    let forced = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(short)
+        .args(["--set", "physics.slope_deg=28", "--force"])
+        .current_dir(d)
+        .status()
+        .unwrap();
+    assert!(forced.success());
+}
+
+#[test]
+fn an_unwritable_output_directory_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("file"), "not a directory").unwrap();
+    let out = bin()
+        .arg("run")
+        .arg(case_path())
+        .args(["--out", "file/out", "--quiet"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("file/out") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+}
