@@ -46,6 +46,30 @@ impl fmt::Display for CaseError {
 
 impl std::error::Error for CaseError {}
 
+/// Every error found in a case, in file order where known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseErrors(pub Vec<CaseError>);
+
+impl fmt::Display for CaseErrors {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (n, e) in self.0.iter().enumerate() {
+            if n > 0 {
+                write!(f, "\nerror: ")?;
+            }
+            write!(f, "{e}")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for CaseErrors {}
+
+impl From<CaseError> for CaseErrors {
+    fn from(e: CaseError) -> Self {
+        CaseErrors(vec![e])
+    }
+}
+
 /// Which published closure set to use (MODEL.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -356,7 +380,7 @@ pub const MIN_BED_CELLS: f64 = 10.0;
 
 impl Case {
     /// Reads, overrides and validates a case file.
-    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, CaseError> {
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, CaseErrors> {
         let origin = path.display().to_string();
         let src = std::fs::read_to_string(path).map_err(|e| CaseError {
             origin: origin.clone(),
@@ -372,12 +396,15 @@ impl Case {
     }
 
     /// Parses case text; `default_name` is used when the file has no `name`.
+    ///
+    /// Reports every unknown key, the first wrong type, and every range
+    /// error together.
     pub fn parse(
         src: &str,
         origin: &str,
         default_name: &str,
         overrides: &[String],
-    ) -> Result<Case, CaseError> {
+    ) -> Result<Case, CaseErrors> {
         let mut table: toml::Table = src.parse().map_err(|e: toml::de::Error| {
             let line = e.span().map(|s| line_of_offset(src, s.start));
             CaseError {
@@ -395,31 +422,7 @@ impl Case {
         if !table.contains_key("name") {
             table.insert("name".into(), toml::Value::String(default_name.into()));
         }
-        let mut case: Case =
-            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-                let key = e.path().to_string();
-                let from_set = touches(&overridden, &key);
-                let inner = e.into_inner();
-                let message = explain_serde(inner.message());
-                CaseError {
-                    origin: if from_set {
-                        "--set".into()
-                    } else {
-                        origin.into()
-                    },
-                    line: if from_set {
-                        None
-                    } else {
-                        line_of_key(src, &key)
-                    },
-                    key: Some(key),
-                    message,
-                }
-            })?;
-        if case.bed.phi0.is_none() && case.bed.phi_pl0.is_none() {
-            case.bed.phi0 = Some(DEFAULT_PHI0);
-        }
-        case.validate().map_err(|(key, message)| {
+        let locate = |key: String, message: String| {
             let from_set = touches(&overridden, &key);
             CaseError {
                 origin: if from_set {
@@ -435,8 +438,29 @@ impl Case {
                 key: Some(key),
                 message,
             }
-        })?;
-        Ok(case)
+        };
+        let mut errors: Vec<CaseError> = Vec::new();
+        let mut unknown = Vec::new();
+        remove_unknown_keys(&mut table, &schema(), "", &mut unknown);
+        errors.extend(unknown.into_iter().map(|(k, m)| locate(k, m)));
+        let case = serde_path_to_error::deserialize::<_, Case>(toml::Value::Table(table));
+        let mut case = match case {
+            Ok(c) => c,
+            Err(e) => {
+                let key = e.path().to_string();
+                errors.push(locate(key, explain_serde(e.into_inner().message())));
+                return Err(sorted(errors));
+            }
+        };
+        if case.bed.phi0.is_none() && case.bed.phi_pl0.is_none() {
+            case.bed.phi0 = Some(DEFAULT_PHI0);
+        }
+        errors.extend(case.validate().into_iter().map(|(k, m)| locate(k, m)));
+        if errors.is_empty() {
+            Ok(case)
+        } else {
+            Err(sorted(errors))
+        }
     }
 
     /// The case with every default written out, as TOML.
@@ -492,88 +516,114 @@ impl Case {
         }
     }
 
-    /// Range and consistency checks: `Err((dotted key, message))`.
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    /// Range and consistency checks: every (dotted key, message) found.
+    pub fn validate(&self) -> Vec<(String, String)> {
+        let mut errors = Vec::new();
+        let mut check = |r: Result<(), (String, String)>| {
+            if let Err(e) = r {
+                errors.push(e);
+            }
+        };
         let p = &self.physics;
         let r = self.rheology.resolve();
         let rcp = self.contact.phi_rcp;
-        positive("physics.gravity", p.gravity)?;
-        range("physics.slope_deg", p.slope_deg, 0.0, 89.0)?;
-        positive("physics.rho_f", p.rho_f)?;
+        check(positive("physics.gravity", p.gravity));
+        check(range("physics.slope_deg", p.slope_deg, 0.0, 89.0));
+        check(positive("physics.rho_f", p.rho_f));
         if p.rho_s.is_nan() || p.rho_s <= p.rho_f {
-            return Err((
+            check(Err((
                 "physics.rho_s".into(),
                 format!(
                     "{} must exceed physics.rho_f = {} (grains must sink)",
                     p.rho_s, p.rho_f
                 ),
-            ));
+            )));
         }
-        positive("physics.nu_f", p.nu_f)?;
-        positive("physics.d", p.d)?;
-        positive("physics.permeability_factor", p.permeability_factor)?;
-        positive("physics.nu_max", p.nu_max)?;
-        positive("physics.lambda_r", p.lambda_r)?;
-        positive("physics.p_min", p.p_min)?;
-        range("contact.phi_rcp", rcp, 0.3, 0.74)?;
-        positive("contact.e_modulus", self.contact.e_modulus)?;
-        range("rheology.mu_s", r.mu_s, 0.0, 2.0)?;
-        range("rheology.delta_mu", r.delta_mu, 0.0, 2.0)?;
-        positive("rheology.i0", r.i0)?;
-        open_range("rheology.phi_c", r.phi_c, 0.0, rcp)?;
+        check(positive("physics.nu_f", p.nu_f));
+        check(positive("physics.d", p.d));
+        check(positive(
+            "physics.permeability_factor",
+            p.permeability_factor,
+        ));
+        check(positive("physics.nu_max", p.nu_max));
+        check(positive("physics.lambda_r", p.lambda_r));
+        check(positive("physics.p_min", p.p_min));
+        check(range("contact.phi_rcp", rcp, 0.3, 0.74));
+        check(positive("contact.e_modulus", self.contact.e_modulus));
+        check(range("rheology.mu_s", r.mu_s, 0.0, 2.0));
+        check(range("rheology.delta_mu", r.delta_mu, 0.0, 2.0));
+        check(positive("rheology.i0", r.i0));
+        check(open_range("rheology.phi_c", r.phi_c, 0.0, rcp));
         let dl = &self.dilatancy;
-        range("dilatancy.k1", dl.k1, 0.0, 1e3)?;
-        range("dilatancy.k2", dl.k2, 0.0, 1e3)?;
+        check(range("dilatancy.k1", dl.k1, 0.0, 1e3));
+        check(range("dilatancy.k2", dl.k2, 0.0, 1e3));
         if let Some(c) = dl.delta_clip {
-            open_range("dilatancy.delta_clip", c, 0.0, 1.0 + 1e-15)?;
+            check(open_range("dilatancy.delta_clip", c, 0.0, 1.0 + 1e-15));
         }
-        open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.0, rcp)?;
-        open_range("dilatancy.phi_pl_max", dl.phi_pl_max, dl.phi_pl_min, rcp)?;
+        check(open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.0, rcp));
+        check(open_range(
+            "dilatancy.phi_pl_max",
+            dl.phi_pl_max,
+            dl.phi_pl_min,
+            rcp,
+        ));
         let b = &self.bed;
         match (b.phi0, b.phi_pl0) {
             (Some(_), Some(_)) => {
-                return Err((
+                check(Err((
                     "bed.phi0".into(),
                     "give either bed.phi0 or bed.phi_pl0, not both".into(),
-                ));
+                )));
             }
             (None, None) => {
-                return Err((
+                check(Err((
                     "bed.phi0".into(),
                     "missing: give bed.phi0 (target packing) or bed.phi_pl0".into(),
-                ));
+                )));
             }
-            (Some(phi0), None) => open_range("bed.phi0", phi0, b.phi_top, rcp)?,
-            (None, Some(phi_pl0)) => range("bed.phi_pl0", phi_pl0, dl.phi_pl_min, dl.phi_pl_max)?,
+            (Some(phi0), None) => check(open_range("bed.phi0", phi0, b.phi_top, rcp)),
+            (None, Some(phi_pl0)) => {
+                check(range("bed.phi_pl0", phi_pl0, dl.phi_pl_min, dl.phi_pl_max))
+            }
         }
-        open_range("bed.phi_top", b.phi_top, 0.0, rcp)?;
-        positive("bed.settle_time", b.settle_time)?;
+        check(open_range("bed.phi_top", b.phi_top, 0.0, rcp));
+        check(positive("bed.settle_time", b.settle_time));
         let m = &self.mesh;
-        range("mesh.height", m.height, 1e-4, 10.0)?;
-        open_range("mesh.grading", m.grading, 0.1, 10.0)?;
-        if m.cells_y == 0 || m.cells_y > 100_000 {
-            return Err((
+        check(range("mesh.height", m.height, 1e-4, 10.0));
+        check(open_range("mesh.grading", m.grading, 0.1, 10.0));
+        let cells_ok = (1..=100_000).contains(&m.cells_y);
+        if !cells_ok {
+            check(Err((
                 "mesh.cells_y".into(),
                 format!("{} is out of range: valid 1..=100000", m.cells_y),
-            ));
+            )));
         }
         // The bed is ~M/0.6 thick; the suspension of the settling stage ~M/0.55.
-        open_range(
+        check(open_range(
             "bed.grain_volume",
             b.grain_volume,
             0.0,
             0.5 * m.height * b.phi_top,
-        )?;
+        ));
         let bed = b.grain_volume / 0.6;
-        let smallest = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
-            .faces()
-            .windows(2)
-            .map(|w| w[1] - w[0])
-            .fold(0.0, f64::max);
+        let geometry_ok = cells_ok
+            && m.height.is_finite()
+            && m.height > 0.0
+            && m.grading.is_finite()
+            && m.grading > 0.0;
+        let smallest = if geometry_ok {
+            crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
+                .faces()
+                .windows(2)
+                .map(|w| w[1] - w[0])
+                .fold(0.0, f64::max)
+        } else {
+            f64::NAN
+        };
         let cells = bed / smallest;
-        if cells < MIN_BED_CELLS {
+        if geometry_ok && cells < MIN_BED_CELLS {
             let need = (m.cells_y as f64 * MIN_BED_CELLS / cells).ceil();
-            return Err((
+            check(Err((
                 "mesh.cells_y".into(),
                 format!(
                     "{} is too coarse: the bed (~{:.2} mm) spans only {cells:.1} cells; \
@@ -581,41 +631,46 @@ impl Case {
                     m.cells_y,
                     bed * 1e3
                 ),
-            ));
+            )));
         }
         if p.d > bed {
-            return Err((
+            check(Err((
                 "physics.d".into(),
                 format!("{} m is larger than the bed ({bed:.2e} m)", p.d),
-            ));
+            )));
         }
         let t = &self.time;
-        positive("time.end", t.end)?;
-        positive("time.sample_interval", t.sample_interval)?;
-        positive("time.checkpoint_interval", t.checkpoint_interval)?;
+        check(positive("time.end", t.end));
+        check(positive("time.sample_interval", t.sample_interval));
+        check(positive("time.checkpoint_interval", t.checkpoint_interval));
         for (k, &tp) in t.profiles.iter().enumerate() {
             // Times after `time.end` are skipped (so `--set time.end=...`
             // can shorten a case), negative ones are an error.
             if !(tp.is_finite() && tp >= 0.0) {
-                return Err((
+                check(Err((
                     "time.profiles".into(),
                     format!("entry {k} = {tp} is out of range: valid [0, time.end]"),
-                ));
+                )));
             }
         }
         let s = &self.solver;
-        range("solver.tolerance", s.tolerance, 1e-10, 0.1)?;
-        positive("solver.dt_max", s.dt_max)?;
-        positive("solver.dt_min", s.dt_min)?;
-        range("solver.dt_initial", s.dt_initial, s.dt_min, s.dt_max)?;
-        range("solver.newton_fraction", s.newton_fraction, 1e-6, 1.0)?;
+        check(range("solver.tolerance", s.tolerance, 1e-10, 0.1));
+        check(positive("solver.dt_max", s.dt_max));
+        check(positive("solver.dt_min", s.dt_min));
+        check(range("solver.dt_initial", s.dt_initial, s.dt_min, s.dt_max));
+        check(range(
+            "solver.newton_fraction",
+            s.newton_fraction,
+            1e-6,
+            1.0,
+        ));
         if s.newton_max_iter < 2 || s.newton_max_iter > 100 {
-            return Err((
+            check(Err((
                 "solver.newton_max_iter".into(),
                 format!("{} is out of range: valid 2..=100", s.newton_max_iter),
-            ));
+            )));
         }
-        Ok(())
+        errors
     }
 
     /// Bed-normal and down-slope gravity after the tilt, [g_x, g_y].
@@ -656,16 +711,58 @@ fn open_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String
     }
 }
 
-/// Serde's message, with a "did you mean" for a misspelt key.
-fn explain_serde(message: &str) -> String {
-    // "unknown field `slop_deg`, expected one of `slope_deg`, `gravity`, ..."
-    let Some(rest) = message.strip_prefix("unknown field `") else {
-        return message.to_string();
-    };
-    let Some((bad, expected)) = rest.split_once('`') else {
-        return message.to_string();
-    };
-    let candidates: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+/// Errors in file order (errors without a line last, in finding order).
+fn sorted(mut errors: Vec<CaseError>) -> CaseErrors {
+    errors.sort_by_key(|e| e.line.unwrap_or(usize::MAX));
+    CaseErrors(errors)
+}
+
+/// Every key a case may hold, as a TOML table (optional keys filled in).
+fn schema() -> toml::Table {
+    let mut c = Case::default();
+    c.bed.phi0 = Some(DEFAULT_PHI0);
+    c.bed.phi_pl0 = Some(0.5);
+    c.dilatancy.delta_clip = Some(0.5);
+    let r = Rheology::MONTELLA2021;
+    c.rheology.mu_s = Some(r.mu_s);
+    c.rheology.delta_mu = Some(r.delta_mu);
+    c.rheology.i0 = Some(r.i0);
+    c.rheology.phi_c = Some(r.phi_c);
+    toml::Table::try_from(&c).expect("the case serialises")
+}
+
+/// Removes (and reports) the keys of `user` that `known` does not have.
+fn remove_unknown_keys(
+    user: &mut toml::Table,
+    known: &toml::Table,
+    prefix: &str,
+    out: &mut Vec<(String, String)>,
+) {
+    let names: Vec<&str> = known.keys().map(String::as_str).collect();
+    let mut unknown = Vec::new();
+    for (k, v) in user.iter_mut() {
+        let dotted = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match known.get(k) {
+            None => unknown.push((k.clone(), dotted)),
+            Some(toml::Value::Table(sub)) => {
+                if let toml::Value::Table(t) = v {
+                    remove_unknown_keys(t, sub, &dotted, out);
+                }
+            }
+            Some(_) => {}
+        }
+    }
+    for (k, dotted) in unknown {
+        user.remove(&k);
+        out.push((dotted, unknown_key_message(&k, &names)));
+    }
+}
+
+fn unknown_key_message(bad: &str, candidates: &[&str]) -> String {
     let best = candidates
         .iter()
         .map(|c| (strsim::jaro_winkler(bad, c), *c))
@@ -679,6 +776,19 @@ fn explain_serde(message: &str) -> String {
     } else {
         format!("unknown key `{bad}`; valid keys here: {valid}")
     }
+}
+
+/// Serde's message, with a "did you mean" for a misspelt key.
+fn explain_serde(message: &str) -> String {
+    // "unknown field `slop_deg`, expected one of `slope_deg`, `gravity`, ..."
+    let Some(rest) = message.strip_prefix("unknown field `") else {
+        return message.to_string();
+    };
+    let Some((bad, expected)) = rest.split_once('`') else {
+        return message.to_string();
+    };
+    let candidates: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+    unknown_key_message(bad, &candidates)
 }
 
 /// Applies `KEY=VALUE` to the table; returns the dotted key.
@@ -791,7 +901,7 @@ pub fn line_of_key(src: &str, dotted: &str) -> Option<usize> {
 mod tests {
     use super::*;
 
-    fn parse(src: &str) -> Result<Case, CaseError> {
+    fn parse(src: &str) -> Result<Case, CaseErrors> {
         Case::parse(src, "test.toml", "test", &[])
     }
 
@@ -826,8 +936,30 @@ mod tests {
     #[test]
     fn unknown_key_suggests_the_closest() {
         let e = parse("[physics]\n\nslop_deg = 25\n").unwrap_err();
-        assert_eq!(e.line, Some(3));
-        assert!(e.message.contains("did you mean `slope_deg`"), "{e}");
+        assert_eq!(e.0.len(), 1);
+        assert_eq!(e.0[0].line, Some(3));
+        assert!(e.0[0].message.contains("did you mean `slope_deg`"), "{e}");
+    }
+
+    #[test]
+    fn every_error_is_reported_at_once() {
+        let src =
+            "[physics]\nslop_deg = 25\nnu_f = -1\n[mesh]\ncells_y = 0\n[time]\nend = -1\nfoo = 1\n";
+        let e = parse(src).unwrap_err();
+        let keys: Vec<&str> = e.0.iter().filter_map(|e| e.key.as_deref()).collect();
+        assert_eq!(
+            keys,
+            [
+                "physics.slop_deg",
+                "physics.nu_f",
+                "mesh.cells_y",
+                "time.end",
+                "time.foo"
+            ],
+            "{e}"
+        );
+        let lines: Vec<usize> = e.0.iter().filter_map(|e| e.line).collect();
+        assert_eq!(lines, [2, 3, 5, 7, 8]);
     }
 
     #[test]

@@ -55,8 +55,9 @@ impl Default for StepperOptions {
 /// Pressure scale of the φ_pl error weight [Pa].
 const PRESSURE_SCALE: f64 = 1.0;
 
-/// Largest negative φ accepted as round-off.
-const PHI_UNDERSHOOT: f64 = 1e-9;
+/// Largest negative φ accepted: the smoothed upwind flux is not exactly
+/// positivity-preserving in the ghost suspension above the bed (φ ~ 1e-5).
+const PHI_UNDERSHOOT: f64 = 1e-6;
 
 /// Backtracking halvings tried per Newton update.
 const LINE_SEARCH_HALVINGS: usize = 10;
