@@ -192,6 +192,30 @@ fn time_stepping_converges_at_second_order() {
 }
 
 #[test]
+fn grid_refinement_converges_at_second_order() {
+    // The same decaying shear on 10..80 cells, with steps small enough that
+    // the time error is negligible; the velocity at mid-height (mean of the
+    // two cells around it) against the next finer grid.
+    let t_end = 0.5;
+    let dt = 0.005;
+    let u_mid = |ny: usize| {
+        let (mut s, _) = decaying_shear(ny, dt);
+        for _ in 0..(t_end / dt).round() as usize {
+            s.step(dt).expect("step");
+        }
+        let l = s.disc.layout;
+        0.5 * (s.x[l.idx(0, ny / 2 - 1, UF)] + s.x[l.idx(0, ny / 2, UF)])
+    };
+    let u: Vec<f64> = [10, 20, 40, 80].iter().map(|&n| u_mid(n)).collect();
+    let orders: Vec<f64> = (0..2)
+        .map(|k| ((u[k] - u[k + 1]) / (u[k + 1] - u[k + 2])).abs().log2())
+        .collect();
+    for o in &orders {
+        assert!((1.8..2.3).contains(o), "observed orders {orders:?} ({u:?})");
+    }
+}
+
+#[test]
 fn drag_relaxation_is_stable_and_exact_at_large_steps() {
     // A uniform suspension (no contacts) with a slip, no gravity: drag
     // relaxes the slip on τ ≈ 5 µs; steps of 1 ms ≫ τ must give the mixture
