@@ -67,16 +67,35 @@ fn solve_below(c: &Closures, phi_pl: f64, target: impl Fn(f64) -> f64) -> f64 {
     if f(lo) >= 0.0 {
         return lo;
     }
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if f(mid) < 0.0 {
-            lo = mid;
+    // Newton safeguarded by the bracket (bisection when a step leaves it).
+    let mut x = 0.5 * (lo + hi);
+    for _ in 0..200 {
+        let fx = f(x);
+        if fx == 0.0 {
+            return x;
+        }
+        if fx < 0.0 {
+            lo = x;
         } else {
-            hi = mid;
+            hi = x;
         }
         if hi - lo < 1e-16 {
             break;
         }
+        let dp = c.contact_pressure(x, phi_pl).d_phi;
+        let eps = 1e-9;
+        let dload = (target(x) - target(x - eps)) / eps;
+        let slope = dp - dload;
+        let newton = x - fx / slope;
+        let next = if slope > 0.0 && newton > lo && newton < hi {
+            newton
+        } else {
+            0.5 * (lo + hi)
+        };
+        if (next - x).abs() < 1e-17 {
+            return next;
+        }
+        x = next;
     }
     0.5 * (lo + hi)
 }
@@ -174,19 +193,48 @@ pub fn bed_for_phi0(
     if !(f_lo..=f_hi).contains(&target_phi0) {
         return Err((f_lo, f_hi));
     }
+    // Illinois (modified regula falsi) on the bracket: φ0(φ_pl,0) is smooth
+    // and increasing, so this converges superlinearly, ~10 static beds
+    // instead of ~40 for bisection.
     let (mut a, mut b) = (lo, hi);
-    for _ in 0..60 {
-        let mid = 0.5 * (a + b);
-        if phi0_of(mid).0 < target_phi0 {
-            a = mid;
+    let (mut fa, mut fb) = (f_lo - target_phi0, f_hi - target_phi0);
+    let mut side = 0;
+    let mut best = (a, fa.abs());
+    for _ in 0..100 {
+        let c = if fb != fa {
+            b - fb * (b - a) / (fb - fa)
         } else {
-            b = mid;
+            0.5 * (a + b)
+        };
+        let c = if c > a.min(b) && c < a.max(b) {
+            c
+        } else {
+            0.5 * (a + b)
+        };
+        let fc = phi0_of(c).0 - target_phi0;
+        if fc.abs() < best.1 {
+            best = (c, fc.abs());
         }
-        if b - a < 1e-12 {
+        if fc.abs() < 1e-13 || (b - a).abs() < 1e-13 {
             break;
         }
+        if (fc < 0.0) == (fa < 0.0) {
+            a = c;
+            fa = fc;
+            if side == -1 {
+                fb *= 0.5;
+            }
+            side = -1;
+        } else {
+            b = c;
+            fb = fc;
+            if side == 1 {
+                fa *= 0.5;
+            }
+            side = 1;
+        }
     }
-    let phi_pl = 0.5 * (a + b);
+    let phi_pl = best.0;
     Ok((phi_pl, phi0_of(phi_pl).1))
 }
 

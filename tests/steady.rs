@@ -1,0 +1,98 @@
+//! Uniform steady flow against the closed form of MODEL.md §9.
+//!
+//! The bed starts at rest with the closed-form steady packing φ_∞(I_v) as
+//! its φ0 (its plastic fraction found by the solver), is tilted, and runs
+//! until its surface velocity no longer changes (dilatancy, shear-induced
+//! pressure and all). Near yield u_surf is 8–15× more sensitive than the
+//! stress ratio, so 1% in u_surf checks the stresses to ~0.1%.
+//!
+//! Two combinations run by default (25°, present rheology, both closure
+//! sets, ~20 s each); all eight (both closure sets, both rheology presets,
+//! 25° and 28°) with `cargo test --release --test steady -- --ignored`
+//! (the 28° and Chèvremont flows are 3-10× faster and take ~5 min each).
+
+use dilatant::case::Case;
+use dilatant::simulation::{Observer, Simulation, steady_state};
+
+struct Quiet;
+impl Observer for Quiet {}
+
+/// Runs to `t_end` and returns (u_surf at the end, at t_end - 200 s, closed form).
+fn steady(closures: &str, preset: &str, slope: f64, t_end: f64) -> (f64, f64, f64) {
+    let case = Case::parse("", "steady", "steady", &[]).unwrap();
+    let probe = Simulation::new(case);
+    let mut c = probe.closures.clone();
+    c.rheology = dilatant::case::RheologyCase {
+        preset: match preset {
+            "montella2021" => dilatant::case::RheologyPreset::Montella2021,
+            _ => dilatant::case::RheologyPreset::Chevremont2019,
+        },
+        ..Default::default()
+    }
+    .resolve();
+    if closures == "paper" {
+        c.drag = dilatant::closures::Form::Paper;
+        c.fluid_stress = dilatant::closures::Form::Paper;
+        c.shear_pressure = dilatant::closures::Form::Paper;
+    }
+    let exact = steady_state(&c, slope, 9.81, 3.05e-3).expect("above yield");
+    // The bed surface is where φ drops below half the steady packing.
+    let phi_top = 0.5 * exact.phi;
+    let sets = [
+        format!("closures={closures}"),
+        format!("rheology.preset={preset}"),
+        format!("physics.slope_deg={slope}"),
+        format!("bed.phi_top={phi_top}"),
+        format!("bed.phi0={}", exact.phi),
+        format!("time.end={t_end}"),
+    ];
+    let case = Case::parse("", "steady", "steady", &sets).unwrap();
+    let sim = Simulation::new(case);
+    let out = sim.run(&mut Quiet).unwrap();
+    assert!(out.stopped.is_none(), "{:?}", out.stopped);
+    let last = out.samples.last().unwrap();
+    let before = out
+        .samples
+        .iter()
+        .rev()
+        .find(|s| s.t <= t_end - 200.0)
+        .unwrap();
+    (last.u_surf, before.u_surf, exact.u_surf)
+}
+
+fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
+    let (u, u_before, exact) = steady(closures, preset, slope, t_end);
+    let drift = (u - u_before).abs() / u;
+    assert!(
+        drift < 2e-3,
+        "{closures}/{preset}/{slope}°: not steady, u_surf changed by {drift:.1e} over 200 s"
+    );
+    let error = (u - exact) / exact;
+    assert!(
+        error.abs() < 0.01,
+        "{closures}/{preset}/{slope}°: u_surf {u:.6e} vs closed form {exact:.6e} ({:+.2}%)",
+        100.0 * error
+    );
+}
+
+#[test]
+fn steady_flow_matches_the_closed_form_sedfoam_present_rheology() {
+    check("sedfoam", "montella2021", 25.0, 1500.0);
+}
+
+#[test]
+fn steady_flow_matches_the_closed_form_paper_closures() {
+    check("paper", "montella2021", 25.0, 1500.0);
+}
+
+#[test]
+#[ignore = "long: about 30 minutes; run with --ignored"]
+fn steady_flow_matches_the_closed_form_all_combinations() {
+    for closures in ["sedfoam", "paper"] {
+        for preset in ["montella2021", "chevremont2019"] {
+            for slope in [25.0, 28.0] {
+                check(closures, preset, slope, 1500.0);
+            }
+        }
+    }
+}
