@@ -575,6 +575,20 @@ impl Stepper {
         if let Err(e) = self.newton() {
             return Attempt::NewtonFailed(e);
         }
+        // A negative φ beyond round-off (the ghost suspension emptied by a
+        // too-long step) is a failed attempt: retry shorter.
+        let l = self.disc.layout;
+        if let Some(k) = (PHI..self.trial.len())
+            .step_by(NV)
+            .find(|&k| self.trial[k] < -PHI_UNDERSHOOT)
+        {
+            let (i, j, _) = l.locate(k);
+            return Attempt::NewtonFailed(format!(
+                "phi = {:e} < 0 in cell ({i}, {j}) at y = {:.4e} m",
+                self.trial[k],
+                self.disc.grid.y.centre(j)
+            ));
+        }
         self.clip();
         if self.history == 1 {
             return Attempt::Accepted { error: 0.0 };
@@ -592,40 +606,11 @@ impl Stepper {
         }
         self.update_weights();
         let error = self.wrms(&self.delta);
-        if error > 1.0 && std::env::var_os("DILATANT_DEBUG_SUMMARY").is_some() {
-            let l = self.disc.layout;
-            let (mut worst, mut at) = (0.0f64, 0usize);
-            for k in 0..self.delta.len() {
-                let e = (self.delta[k] / self.weights[k]).abs();
-                if self.error_mask[k] && e > worst {
-                    worst = e;
-                    at = k;
-                }
-            }
-            let (i, j, var) = l.locate(at);
-            eprintln!(
-                "SUMMARY error {} ({i},{j}) phi {:.3}",
-                super::layout::NAMES[var],
-                self.trial[l.idx(i, j, PHI)]
-            );
-        }
         if std::env::var_os("DILATANT_DEBUG_ERROR").is_some() {
-            let l = self.disc.layout;
-            let (mut worst, mut at) = (0.0f64, 0usize);
-            for k in 0..self.delta.len() {
-                let e = (self.delta[k] / self.weights[k]).abs();
-                if self.error_mask[k] && e > worst {
-                    worst = e;
-                    at = k;
-                }
-            }
-            let (i, j, var) = l.locate(at);
+            let (field, i, j, ratio) = self.worst_update(true);
             eprintln!(
-                "t {:.4} h {h:.3e} err {error:.3e} worst {} ({i},{j}) e={:.3e} x={:.4e}",
-                self.t,
-                super::layout::NAMES[var],
-                self.delta[at],
-                self.trial[at]
+                "t {:.4} h {h:.3e} err {error:.3e} worst {field} ({i},{j}) ratio {ratio:.3e}",
+                self.t
             );
         }
         if error <= 1.0 {
