@@ -447,6 +447,10 @@ impl Stepper {
                 }
                 if m.is_finite() && best.is_none_or(|(_, bm)| m < bm) {
                     best = Some((lambda, m));
+                } else if best.is_some_and(|(_, bm)| bm < merit0) {
+                    // Past a minimum along the direction that improves on
+                    // the current iterate: shorter steps will not do better.
+                    break;
                 }
                 lambda *= 0.5;
             }
