@@ -644,9 +644,16 @@ impl Case {
         check(positive("time.sample_interval", t.sample_interval));
         check(positive("time.checkpoint_interval", t.checkpoint_interval));
         for (k, &tp) in t.profiles.iter().enumerate() {
-            // Times after `time.end` are skipped (so `--set time.end=...`
-            // can shorten a case), negative ones are an error.
-            if !(tp.is_finite() && tp >= 0.0) {
+            if tp.is_finite() && tp > t.end {
+                check(Err((
+                    "time.profiles".into(),
+                    format!(
+                        "entry {k} = {tp} s is after time.end = {} s: remove it \
+                         (e.g. --set 'time.profiles=[...]')",
+                        t.end
+                    ),
+                )));
+            } else if !(tp.is_finite() && tp >= 0.0) {
                 check(Err((
                     "time.profiles".into(),
                     format!("entry {k} = {tp} is out of range: valid [0, time.end]"),

@@ -308,7 +308,11 @@ fn bench(end: f64) -> ExitCode {
         BENCH_CASE,
         "cases/fig2_phi0_0.592.toml",
         "bench",
-        &[format!("time.end={end}"), "bed.init=settle".into()],
+        &[
+            format!("time.end={end}"),
+            "time.profiles=[]".into(),
+            "bed.init=settle".into(),
+        ],
     ) {
         Ok(c) => c,
         Err(e) => return bad_input(&e.to_string()),

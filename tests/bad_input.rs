@@ -177,6 +177,18 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         &["time.profiles"],
     ),
     (
+        "profile after the end",
+        "[time]\nend = 10\nprofiles = [5.0, 20.0]\n",
+        &[],
+        &["time.profiles", "after time.end"],
+    ),
+    (
+        "bed above the domain",
+        "[mesh]\nheight = 0.005\n",
+        &[],
+        &["bed.grain_volume"],
+    ),
+    (
         "tolerance",
         "[solver]\ntolerance = 0.5\n",
         &[],

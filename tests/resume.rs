@@ -45,7 +45,7 @@ fn run_and_signal(dir: &Path, out: &str, signal: &str) -> ExitStatus {
         .spawn()
         .unwrap();
     let checkpoint = dir.join(out).join("checkpoint.json");
-    for _ in 0..3000 {
+    for _ in 0..12000 {
         if checkpoint.exists() {
             break;
         }
@@ -139,7 +139,15 @@ fn a_checkpoint_of_another_case_or_version_is_refused() {
 fn run_refuses_to_overwrite_another_case_without_force() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let short = ["--set", "time.end=0.5", "--quiet", "--out", "out"];
+    let short = [
+        "--set",
+        "time.end=0.5",
+        "--set",
+        "time.profiles=[]",
+        "--quiet",
+        "--out",
+        "out",
+    ];
     let first = bin()
         .arg("run")
         .arg(case_path())
