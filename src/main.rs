@@ -284,8 +284,13 @@ fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet:
             ExitCode::SUCCESS
         }
         Some(Stop::Interrupted { t }) => {
+            let when = if outcome.samples.is_empty() {
+                "during the settling stage".to_string()
+            } else {
+                format!("at t = {t} s after the tilt")
+            };
             eprintln!(
-                "interrupted at t = {t} s; outputs so far are in {d}\n  \
+                "interrupted {when}; outputs so far are in {d}\n  \
                  continue with: dilatant run --resume {d}",
                 d = dir.display()
             );

@@ -295,14 +295,14 @@ impl RunDir {
     pub fn write_checkpoint(&self, cp: &Checkpoint) -> std::io::Result<()> {
         let json = serde_json::to_vec(cp).expect("plain data");
         write_atomic(&self.dir.join(CHECKPOINT_FILE), &json)?;
+        let Some(run) = &cp.run else {
+            return Ok(());
+        };
         write_atomic(
             &self.dir.join("timeseries.csv"),
-            &timeseries_csv(&cp.run.samples),
+            &timeseries_csv(&run.samples),
         )?;
-        write_atomic(
-            &self.dir.join("profiles.csv"),
-            &profiles_csv(&cp.run.profiles),
-        )
+        write_atomic(&self.dir.join("profiles.csv"), &profiles_csv(&run.profiles))
     }
 
     pub fn write_case(&self, sim: &Simulation) -> std::io::Result<()> {

@@ -112,7 +112,9 @@ pub struct Checkpoint {
     pub version: String,
     /// The resolved case, as written to `case.resolved.toml`.
     pub case: String,
-    pub run: RunState,
+    /// Settling (before the tilt; no run state yet) or avalanche.
+    pub stage: Stage,
+    pub run: Option<RunState>,
     pub stepper: StepperState,
 }
 
@@ -131,7 +133,7 @@ pub trait Observer {
 }
 
 /// Stages of a run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Stage {
     Settling,
     Avalanche,
@@ -261,7 +263,12 @@ impl Simulation {
     }
 
     /// The initial bed and the stepper positioned at the tilt.
-    fn start(&self, observer: &mut dyn Observer) -> Result<(Stepper, InitialBed, f64), String> {
+    /// `Ok(None)`: interrupted while settling (a checkpoint was written).
+    fn start(
+        &self,
+        observer: &mut dyn Observer,
+        settled_so_far: Option<StepperState>,
+    ) -> Result<Option<(Stepper, InitialBed, f64)>, String> {
         let phi_pl0 = self.plastic_fraction()?;
         let layout = Layout::new(&self.grid);
         let g = self.case.physics.gravity;
@@ -284,18 +291,27 @@ impl Simulation {
             }
         };
         let mut stepper = Stepper::new(settle_disc, self.stepper_options(), 0.0, x0);
+        if let Some(state) = settled_so_far {
+            stepper.restore(state)?;
+        }
         if self.case.bed.init == BedInit::Settle {
             let t_end = self.case.bed.settle_time;
+            let interval = self.case.time.checkpoint_interval;
+            let mut next_checkpoint = (stepper.t / interval).floor() * interval + interval;
             while stepper.t < t_end {
                 if self.interrupt.load(Ordering::Relaxed) {
-                    return Err("interrupted during the settling stage; no checkpoint \
-                                (rerun the case to start again)"
-                        .into());
+                    observer.checkpoint(&self.settling_checkpoint(&stepper))?;
+                    return Ok(None);
                 }
                 if let Err(e) = stepper.step(t_end - stepper.t) {
+                    observer.checkpoint(&self.settling_checkpoint(&stepper))?;
                     return Err(format!("settling stage failed: {e}"));
                 }
                 observer.progress(Stage::Settling, stepper.t, t_end, stepper.dt);
+                if stepper.t >= next_checkpoint && stepper.t < t_end {
+                    next_checkpoint += interval;
+                    observer.checkpoint(&self.settling_checkpoint(&stepper))?;
+                }
             }
             settle_stats = stepper.stats;
         }
@@ -314,7 +330,17 @@ impl Simulation {
         stepper.restart(disc, self.case.solver.dt_initial);
         stepper.t = 0.0;
         stepper.stats = Stats::default();
-        Ok((stepper, initial, grain_volume_initial))
+        Ok(Some((stepper, initial, grain_volume_initial)))
+    }
+
+    fn settling_checkpoint(&self, stepper: &Stepper) -> Checkpoint {
+        Checkpoint {
+            version: CHECKPOINT_VERSION.into(),
+            case: self.case.to_toml(),
+            stage: Stage::Settling,
+            run: None,
+            stepper: stepper.state(),
+        }
     }
 
     /// Runs from the start, or from a checkpoint of this case.
@@ -328,9 +354,21 @@ impl Simulation {
         profile_times.retain(|&t| t <= t_end);
         profile_times.sort_by(f64::total_cmp);
         profile_times.dedup();
+        let settling = match &resume {
+            Some(cp) if cp.stage == Stage::Settling => {
+                self.accepts(cp)?;
+                Some(cp.stepper.clone())
+            }
+            _ => None,
+        };
+        let resume = resume.filter(|cp| cp.stage == Stage::Avalanche);
         let (mut stepper, mut run) = match resume {
             None => {
-                let (stepper, initial, grain_volume_initial) = self.start(observer)?;
+                let Some((stepper, initial, grain_volume_initial)) =
+                    self.start(observer, settling)?
+                else {
+                    return Ok(self.stopped_while_settling());
+                };
                 let h0 = initial.h0;
                 let mut run = RunState {
                     initial,
@@ -356,12 +394,13 @@ impl Simulation {
             }
             Some(cp) => {
                 self.accepts(&cp)?;
+                let run = cp.run.ok_or("the avalanche checkpoint has no run state")?;
                 let disc =
                     self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
                 let x = cp.stepper.x.clone();
                 let mut stepper = Stepper::new(disc, self.stepper_options(), cp.stepper.t, x);
                 stepper.restore(cp.stepper)?;
-                (stepper, cp.run)
+                (stepper, run)
             }
         };
         let h0 = run.initial.h0;
@@ -441,8 +480,30 @@ impl Simulation {
         Checkpoint {
             version: CHECKPOINT_VERSION.into(),
             case: self.case.to_toml(),
-            run: run.clone(),
+            stage: Stage::Avalanche,
+            run: Some(run.clone()),
             stepper: stepper.state(),
+        }
+    }
+
+    /// The outcome of a run interrupted before the tilt.
+    fn stopped_while_settling(&self) -> Outcome {
+        let nan = f64::NAN;
+        Outcome {
+            initial: InitialBed {
+                phi_pl0: self.plastic_fraction().unwrap_or(nan),
+                phi0: nan,
+                h0: nan,
+                settle_steps: 0,
+                settle_stats: Stats::default(),
+            },
+            samples: Vec::new(),
+            profiles: Vec::new(),
+            stats: Stats::default(),
+            grain_volume_initial: nan,
+            grain_volume_final: nan,
+            stopped: Some(Stop::Interrupted { t: 0.0 }),
+            final_profile: Profile::default(),
         }
     }
 

@@ -22,12 +22,12 @@ const SETS: [&str; 6] = [
     "time.profiles=[0.5, 5.0, 20.0]",
 ];
 
-fn run_to_end(dir: &Path, out: &str) {
+fn run_to_end(dir: &Path, out: &str, sets: &[&str]) {
     let status = bin()
         .arg("run")
         .arg(case_path())
         .args(["--out", out, "--quiet"])
-        .args(SETS)
+        .args(sets)
         .current_dir(dir)
         .status()
         .unwrap();
@@ -35,12 +35,12 @@ fn run_to_end(dir: &Path, out: &str) {
 }
 
 /// Starts a run and sends `signal` once it has written its first checkpoint.
-fn run_and_signal(dir: &Path, out: &str, signal: &str) -> ExitStatus {
+fn run_and_signal(dir: &Path, out: &str, signal: &str, sets: &[&str]) -> ExitStatus {
     let mut child = bin()
         .arg("run")
         .arg(case_path())
         .args(["--out", out, "--quiet"])
-        .args(SETS)
+        .args(sets)
         .current_dir(dir)
         .spawn()
         .unwrap();
@@ -75,8 +75,8 @@ fn read(path: PathBuf) -> Vec<u8> {
 fn sigterm_then_resume_is_bit_identical_to_an_uninterrupted_run() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_to_end(d, "whole");
-    let status = run_and_signal(d, "split", "-TERM");
+    run_to_end(d, "whole", &SETS);
+    let status = run_and_signal(d, "split", "-TERM", &SETS);
     assert_eq!(status.code(), Some(130), "SIGTERM exit code");
     // A crash in the middle of the next checkpoint write leaves a temp file;
     // the previous checkpoint is still the one read.
@@ -102,10 +102,50 @@ fn sigterm_then_resume_is_bit_identical_to_an_uninterrupted_run() {
 }
 
 #[test]
+fn an_interrupted_settling_stage_resumes_bit_identically() {
+    let sets = [
+        "--set",
+        "bed.init=settle",
+        "--set",
+        "bed.settle_time=30",
+        "--set",
+        "mesh.cells_y=125",
+        "--set",
+        "time.end=2",
+        "--set",
+        "time.profiles=[1.0]",
+        "--set",
+        "time.checkpoint_interval=2",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_to_end(d, "whole", &sets);
+    let status = run_and_signal(d, "split", "-TERM", &sets);
+    assert_eq!(status.code(), Some(130), "SIGTERM exit code");
+    let cp = std::fs::read_to_string(d.join("split/checkpoint.json")).unwrap();
+    assert!(
+        cp.contains("\"stage\":\"Settling\""),
+        "not a settling checkpoint"
+    );
+    let out = resume(d, "split");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for file in ["timeseries.csv", "profiles.csv"] {
+        assert!(
+            read(d.join("whole").join(file)) == read(d.join("split").join(file)),
+            "{file} differs after resume"
+        );
+    }
+}
+
+#[test]
 fn a_checkpoint_of_another_case_or_version_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let status = run_and_signal(d, "run", "-INT");
+    let status = run_and_signal(d, "run", "-INT", &SETS);
     assert_eq!(status.code(), Some(130));
     // Another case given with --resume.
     let other = d.join("other.toml");
