@@ -186,6 +186,7 @@ fn time_stepping_converges_at_second_order() {
         .map(|k| ((u[k] - u[k + 1]) / (u[k + 1] - u[k + 2])).abs().log2())
         .collect();
     assert!(u[3] < 0.9e-3, "the shear did not decay: {u:?}");
+    eprintln!("observed orders {orders:?}");
     for o in &orders {
         assert!((1.8..2.3).contains(o), "observed orders {orders:?} ({u:?})");
     }
@@ -210,6 +211,7 @@ fn grid_refinement_converges_at_second_order() {
     let orders: Vec<f64> = (0..2)
         .map(|k| ((u[k] - u[k + 1]) / (u[k + 1] - u[k + 2])).abs().log2())
         .collect();
+    eprintln!("observed orders {orders:?}");
     for o in &orders {
         assert!((1.8..2.3).contains(o), "observed orders {orders:?} ({u:?})");
     }
