@@ -443,19 +443,40 @@ impl Case {
         let mut unknown = Vec::new();
         remove_unknown_keys(&mut table, &schema(), "", &mut unknown);
         errors.extend(unknown.into_iter().map(|(k, m)| locate(k, m)));
-        let case = serde_path_to_error::deserialize::<_, Case>(toml::Value::Table(table));
-        let mut case = match case {
-            Ok(c) => c,
-            Err(e) => {
-                let key = e.path().to_string();
-                errors.push(locate(key, explain_serde(e.into_inner().message())));
-                return Err(sorted(errors));
+        // Serde stops at the first wrong type: remove that key and retry,
+        // so that every wrong type is reported.
+        let mut typed = None;
+        for _ in 0..MAX_TYPE_ERRORS {
+            match serde_path_to_error::deserialize::<_, Case>(toml::Value::Table(table.clone())) {
+                Ok(c) => {
+                    typed = Some(c);
+                    break;
+                }
+                Err(e) => {
+                    let key = e.path().to_string();
+                    let removed = remove_key(&mut table, &key);
+                    errors.push(locate(key, explain_serde(e.into_inner().message())));
+                    if !removed {
+                        break;
+                    }
+                }
             }
+        }
+        let Some(mut case) = typed else {
+            return Err(sorted(errors));
         };
         if case.bed.phi0.is_none() && case.bed.phi_pl0.is_none() {
             case.bed.phi0 = Some(DEFAULT_PHI0);
         }
-        errors.extend(case.validate().into_iter().map(|(k, m)| locate(k, m)));
+        // Keys removed for a wrong type took their defaults: skip range
+        // checks of those defaults.
+        let bad: Vec<String> = errors.iter().filter_map(|e| e.key.clone()).collect();
+        errors.extend(
+            case.validate()
+                .into_iter()
+                .filter(|(k, _)| !bad.contains(k))
+                .map(|(k, m)| locate(k, m)),
+        );
         if errors.is_empty() {
             Ok(case)
         } else {
@@ -718,6 +739,26 @@ fn open_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String
     }
 }
 
+/// Most wrong-type errors collected from one case.
+const MAX_TYPE_ERRORS: usize = 64;
+
+/// Removes a dotted key (e.g. `physics.slope_deg`, `time.profiles[2]` →
+/// the whole array) from the table; false if it was not there.
+fn remove_key(table: &mut toml::Table, dotted: &str) -> bool {
+    let path: Vec<&str> = dotted
+        .split('.')
+        .map(|p| p.split('[').next().unwrap_or(p))
+        .collect();
+    let mut node = table;
+    for part in &path[..path.len().saturating_sub(1)] {
+        match node.get_mut(*part) {
+            Some(toml::Value::Table(t)) => node = t,
+            _ => return false,
+        }
+    }
+    path.last().is_some_and(|last| node.remove(*last).is_some())
+}
+
 /// Errors in file order (errors without a line last, in finding order).
 fn sorted(mut errors: Vec<CaseError>) -> CaseErrors {
     errors.sort_by_key(|e| e.line.unwrap_or(usize::MAX));
@@ -967,6 +1008,10 @@ mod tests {
         );
         let lines: Vec<usize> = e.0.iter().filter_map(|e| e.line).collect();
         assert_eq!(lines, [2, 3, 5, 7, 8]);
+        // Several wrong types at once.
+        let e = parse("[physics]\nslope_deg = \"x\"\n[mesh]\ncells_y = 1.5\n").unwrap_err();
+        let keys: Vec<&str> = e.0.iter().filter_map(|e| e.key.as_deref()).collect();
+        assert_eq!(keys, ["physics.slope_deg", "mesh.cells_y"], "{e}");
     }
 
     #[test]
