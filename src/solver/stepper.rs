@@ -422,15 +422,7 @@ impl Stepper {
                 }
                 jacobian_at_cand = trial == 0;
                 if jacobian_at_cand {
-                    self.solver.clear();
-                    self.disc.assemble(
-                        &self.cand,
-                        &self.bdf,
-                        &mut self.ws,
-                        &mut self.r_cand,
-                        &mut self.solver,
-                    );
-                    self.stats.jacobians += 1;
+                    self.assemble_candidate();
                 } else {
                     self.disc.assemble(
                         &self.cand,
@@ -455,15 +447,7 @@ impl Stepper {
                 lambda *= 0.5;
             }
             if accepted && !jacobian_at_cand {
-                self.solver.clear();
-                self.disc.assemble(
-                    &self.cand,
-                    &self.bdf,
-                    &mut self.ws,
-                    &mut self.r_cand,
-                    &mut self.solver,
-                );
-                self.stats.jacobians += 1;
+                self.assemble_candidate();
             }
             if !accepted {
                 let Some((l_best, _)) = best else {
@@ -472,15 +456,7 @@ impl Stepper {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + l_best * self.delta[k];
                 }
-                self.solver.clear();
-                self.disc.assemble(
-                    &self.cand,
-                    &self.bdf,
-                    &mut self.ws,
-                    &mut self.r_cand,
-                    &mut self.solver,
-                );
-                self.stats.jacobians += 1;
+                self.assemble_candidate();
             }
             std::mem::swap(&mut self.trial, &mut self.cand);
             std::mem::swap(&mut self.r, &mut self.r_cand);
@@ -512,6 +488,19 @@ impl Stepper {
         }
         let (i, j, var) = self.disc.layout.locate(at);
         (super::layout::NAMES[var], i, j, worst)
+    }
+
+    /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
+    fn assemble_candidate(&mut self) {
+        self.solver.clear();
+        self.disc.assemble(
+            &self.cand,
+            &self.bdf,
+            &mut self.ws,
+            &mut self.r_cand,
+            &mut self.solver,
+        );
+        self.stats.jacobians += 1;
     }
 
     /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
