@@ -1,3 +1,6 @@
+//! Developer micro-benchmark: one assembly and one assembly + linear solve
+//! of the 250-cell column. `cargo run --release --example microbench`.
+
 use dilatant::closures::Closures;
 use dilatant::linalg::{BlockTridiag, LinearSolver};
 use dilatant::mesh::Grid;
