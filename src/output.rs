@@ -167,6 +167,11 @@ pub struct Summary {
     pub settle_steps: usize,
     pub rejected_steps: usize,
     pub newton_iterations: usize,
+    /// Jacobian assemblies (one per Newton iteration plus line-search
+    /// re-assemblies).
+    pub jacobians: usize,
+    /// Times the Newton rescue mode raised its level.
+    pub rescues: usize,
     pub wall_seconds: f64,
     pub time_scale: f64,
     pub velocity_scale: f64,
@@ -227,6 +232,8 @@ impl Summary {
             settle_steps: out.initial.settle_steps,
             rejected_steps: out.stats.rejected_error + out.stats.rejected_newton,
             newton_iterations: out.stats.newton_iterations,
+            jacobians: out.stats.jacobians,
+            rescues: out.stats.rescues,
             wall_seconds,
             time_scale: sim.scales.time,
             velocity_scale: v,
