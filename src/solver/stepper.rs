@@ -55,9 +55,6 @@ impl Default for StepperOptions {
 /// Pressure scale of the φ_pl error weight [Pa].
 const PRESSURE_SCALE: f64 = 1.0;
 
-/// Solid fraction below which a cell's φ error weight loosens.
-const GHOST_PHI: f64 = 1e-2;
-
 /// Largest negative φ accepted: the smoothed upwind flux is not exactly
 /// positivity-preserving in the ghost suspension above the bed (φ ~ 1e-5).
 const PHI_UNDERSHOOT: f64 = 1e-6;
@@ -262,15 +259,6 @@ impl Stepper {
                 PHI | PHI_PL => tol * self.opts.scales[var],
                 _ => tol * (self.opts.scales[var] + mag),
             };
-            if var == PHI {
-                // Nearly empty cells (the ghost suspension above the bed)
-                // hold no information worth resolving: their φ is weighted
-                // by (φ_ghost / φ)² below φ_ghost; mass stays exact (flux form).
-                let phi = self.x[k].max(self.trial[k]).max(1e-12);
-                if phi < GHOST_PHI {
-                    w *= (GHOST_PHI / phi).powi(2);
-                }
-            }
             if var == PHI_PL {
                 // An error in φ_pl matters through the contact pressure:
                 // allow what changes P by tol (1 Pa + P).
