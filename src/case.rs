@@ -626,12 +626,22 @@ impl Case {
             0.0,
             0.5 * m.height * b.phi_top,
         ));
+        // The static bed is built at φ ≥ φ_pl: the column must hold the
+        // grains at the smallest plastic fraction tried.
+        let phi_pl_low = b.phi_pl0.unwrap_or(dl.phi_pl_min);
+        if b.grain_volume.is_finite() && phi_pl_low * m.height <= b.grain_volume {
+            check(Err((
+                "bed.grain_volume".into(),
+                format!(
+                    "{} m does not fit in the column: at φ_pl = {phi_pl_low} it needs more \
+                     than mesh.height = {} m",
+                    b.grain_volume, m.height
+                ),
+            )));
+        }
         let bed = b.grain_volume / 0.6;
-        let geometry_ok = cells_ok
-            && m.height.is_finite()
-            && m.height > 0.0
-            && m.grading.is_finite()
-            && m.grading > 0.0;
+        let geometry_ok =
+            cells_ok && (1e-4..=10.0).contains(&m.height) && m.grading > 0.1 && m.grading < 10.0;
         let smallest = if geometry_ok {
             crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
                 .faces()

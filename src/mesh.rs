@@ -25,20 +25,22 @@ impl Axis {
     /// `ratio` times the first (OpenFOAM's simpleGrading). `ratio = 1` is uniform.
     pub fn graded(n: usize, length: f64, ratio: f64, periodic: bool) -> Axis {
         assert!(n > 0 && length > 0.0 && ratio > 0.0);
-        let widths: Vec<f64> = if n == 1 || ratio == 1.0 {
-            vec![length / n as f64; n]
+        // Geometric widths q^k, q = ratio^(1/(n-1)); a ratio within round-off
+        // of 1 gives q = 1 (uniform). Faces are the normalised partial sums,
+        // so they increase strictly and end exactly at `length`.
+        let q = if n == 1 {
+            1.0
         } else {
-            let q = ratio.powf(1.0 / (n as f64 - 1.0));
-            let first = length * (1.0 - q) / (1.0 - q.powi(n as i32));
-            (0..n).map(|k| first * q.powi(k as i32)).collect()
+            ratio.powf(1.0 / (n as f64 - 1.0))
         };
-        let mut faces = Vec::with_capacity(n + 1);
-        faces.push(0.0);
+        let mut sums = Vec::with_capacity(n + 1);
+        sums.push(0.0);
         let mut acc = 0.0;
-        for w in &widths {
-            acc += w;
-            faces.push(acc);
+        for k in 0..n {
+            acc += q.powi(k as i32);
+            sums.push(acc);
         }
+        let mut faces: Vec<f64> = sums.iter().map(|s| length * s / acc).collect();
         faces[n] = length;
         Axis::from_faces(faces, periodic)
     }

@@ -64,6 +64,8 @@ fn value() -> impl Strategy<Value = String> {
         any::<f64>().prop_map(|v| format!("{v:e}")),
         (-1.0f64..2.0).prop_map(|v| v.to_string()),
         (0u32..2000).prop_map(|v| v.to_string()),
+        (0.999f64..1.001).prop_map(|v| v.to_string()),
+        (1u32..200_000).prop_map(|v| v.to_string()),
         Just("nan".to_string()),
         Just("inf".to_string()),
         Just("-inf".to_string()),
@@ -78,7 +80,14 @@ fn value() -> impl Strategy<Value = String> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, .. ProptestConfig::default() })]
+    // A fixed seed: the same inputs on every run (CI must not be flaky);
+    // change the seed to explore further.
+    #![proptest_config(ProptestConfig {
+        cases: 400,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261213),
+        failure_persistence: None,
+        .. ProptestConfig::default()
+    })]
 
     #[test]
     fn random_overrides_never_panic(sets in prop::collection::vec(
