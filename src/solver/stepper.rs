@@ -12,7 +12,7 @@
 //! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
 
 use super::discretisation::{Bdf, Discretisation, Workspace};
-use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::layout::{NV, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockTridiag, LinearError, LinearSolver, SparseLu};
 
@@ -786,6 +786,3 @@ impl Stepper {
 pub fn is_differential(var: usize) -> bool {
     matches!(var, PHI | PHI_PL | P_SS | US | UF | VS | VF)
 }
-
-#[allow(dead_code)]
-const _: usize = P;
