@@ -8,8 +8,10 @@
 //! A few couplings of the discretisation reach two rows (the weight rule and
 //! the normal stresses, docs/NUMERICS.md §6); those entries are kept aside,
 //! and the full system is solved by GMRES on the equilibrated matrix with
-//! the factored block-tridiagonal part as preconditioner, so the Newton
-//! direction is exact. Blocks have a compile-time size so that the inner
+//! the factored block-tridiagonal part T as right preconditioner, so the
+//! Newton direction is exact. As T is factored exactly, the preconditioned
+//! operator is (T + E) T⁻¹ = I + E T⁻¹: an iteration costs one application
+//! of T⁻¹ and a product with the few extra entries E, not a band product. Blocks have a compile-time size so that the inner
 //! loops unroll.
 
 use super::LinearError;
@@ -22,10 +24,6 @@ pub struct BlockTridiag<const M: usize> {
     lower: Vec<Block<M>>,
     diag: Vec<Block<M>>,
     upper: Vec<Block<M>>,
-    /// Equilibrated copies of the blocks (the factorisation overwrites `diag`).
-    s_lower: Vec<Block<M>>,
-    s_diag: Vec<Block<M>>,
-    s_upper: Vec<Block<M>>,
     /// Entries outside the band: (row, col, value).
     extra: Vec<(usize, usize, f64)>,
     piv: Vec<[usize; M]>,
@@ -144,9 +142,6 @@ impl<const M: usize> BlockTridiag<M> {
             lower: vec![[[0.0; M]; M]; n],
             diag: vec![[[0.0; M]; M]; n],
             upper: vec![[[0.0; M]; M]; n],
-            s_lower: vec![[[0.0; M]; M]; n],
-            s_diag: vec![[[0.0; M]; M]; n],
-            s_upper: vec![[[0.0; M]; M]; n],
             extra: Vec::new(),
             piv: vec![[0; M]; n],
             x: vec![[[0.0; M]; M]; n],
@@ -313,9 +308,8 @@ impl<const M: usize> BlockTridiag<M> {
         }
     }
 
-    /// y = A x with the equilibrated matrix A (band and extra entries).
-    fn scaled_multiply(&self, x: &[f64], y: &mut [f64]) {
-        band_multiply(self.n, &self.s_lower, &self.s_diag, &self.s_upper, x, y);
+    /// y += E x with the equilibrated entries E outside the band.
+    fn extra_multiply_add(&self, x: &[f64], y: &mut [f64]) {
         for &(r, c, v) in &self.extra {
             y[r] += v * x[c];
         }
@@ -333,9 +327,6 @@ impl<const M: usize> BlockTridiag<M> {
             self.precondition(b);
             self.last_iterations = 0;
         } else {
-            self.s_lower.copy_from_slice(&self.lower);
-            self.s_diag.copy_from_slice(&self.diag);
-            self.s_upper.copy_from_slice(&self.upper);
             self.factor()?;
             self.last_iterations = self.gmres(b)?;
         }
@@ -360,13 +351,16 @@ impl<const M: usize> BlockTridiag<M> {
                 r: Vec::new(),
             },
         );
-        // x0 = T⁻¹ b; r0 = b - A x0.
+        // x0 = T⁻¹ b; r0 = b - A x0 = b - (T + E) T⁻¹ b = -E x0. With the
+        // exact factorisation of T as right preconditioner, A T⁻¹ v is
+        // v + E T⁻¹ v: only the few entries outside the band are multiplied.
         let bnorm = norm(b);
         let mut x = b.to_vec();
         self.precondition(&mut x);
-        self.scaled_multiply(&x, &mut g.w);
-        for k in 0..len {
-            g.r[k] = b[k] - g.w[k];
+        g.r.fill(0.0);
+        self.extra_multiply_add(&x, &mut g.r);
+        for v in g.r.iter_mut() {
+            *v = -*v;
         }
         let beta = norm(&g.r);
         let mut iterations = 0;
@@ -381,10 +375,11 @@ impl<const M: usize> BlockTridiag<M> {
             }
             let mut used = 0;
             for it in 0..m {
-                // w = A T⁻¹ v_it.
+                // w = A T⁻¹ v_it = v_it + E T⁻¹ v_it.
                 g.z.copy_from_slice(&g.basis[it]);
                 self.precondition(&mut g.z);
-                self.scaled_multiply(&g.z, &mut g.w);
+                g.w.copy_from_slice(&g.basis[it]);
+                self.extra_multiply_add(&g.z, &mut g.w);
                 for i in 0..=it {
                     let hij = dot(&g.w, &g.basis[i]);
                     h[it][i] = hij;
