@@ -6,6 +6,7 @@ use dilatant::linalg::{BlockTridiag, LinearSolver};
 use dilatant::mesh::Grid;
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
+use dilatant::solver::lin::NoJacobian;
 
 fn main() {
     let grid = Grid::column(250, 0.03, 1.0, 3e-4);
@@ -29,6 +30,11 @@ fn main() {
     let ta = t.elapsed().as_secs_f64() / n as f64;
     let t = std::time::Instant::now();
     for _ in 0..n {
+        d.assemble(&x, &bdf, &mut ws, &mut r, &mut NoJacobian);
+    }
+    let tr = t.elapsed().as_secs_f64() / n as f64;
+    let t = std::time::Instant::now();
+    for _ in 0..n {
         lin.clear();
         d.assemble(&x, &bdf, &mut ws, &mut r, &mut lin);
         let mut b = r.clone();
@@ -44,7 +50,8 @@ fn main() {
         println!("extra entries {}", b.extra_entries());
     }
     println!(
-        "assemble {:.1} us, assemble+solve {:.1} us",
+        "residual {:.1} us, assemble {:.1} us, assemble+solve {:.1} us",
+        tr * 1e6,
         ta * 1e6,
         tb * 1e6
     );

@@ -170,6 +170,8 @@ pub struct Summary {
     /// Jacobian assemblies (one per Newton iteration plus line-search
     /// re-assemblies).
     pub jacobians: usize,
+    /// Residual-only assemblies (shortened line-search trials).
+    pub residuals: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
     pub wall_seconds: f64,
@@ -233,6 +235,7 @@ impl Summary {
             rejected_steps: out.stats.rejected_error + out.stats.rejected_newton,
             newton_iterations: out.stats.newton_iterations,
             jacobians: out.stats.jacobians,
+            residuals: out.stats.residuals,
             rescues: out.stats.rescues,
             wall_seconds,
             time_scale: sim.scales.time,

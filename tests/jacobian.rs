@@ -81,6 +81,18 @@ fn check(d: &Discretisation, what: &str) {
     d.assemble(&x, &bdf, &mut ws, &mut r, &mut jac);
     let mut none = dilatant::solver::lin::NoJacobian;
     let (mut rp, mut rm) = (vec![0.0; n], vec![0.0; n]);
+    // The residual-only assembly (no gradients) gives the same residual,
+    // bit for bit: the line search relies on it.
+    d.assemble(&x, &bdf, &mut ws, &mut rp, &mut none);
+    for k in 0..n {
+        assert_eq!(
+            r[k].to_bits(),
+            rp[k].to_bits(),
+            "{what}: residual-only row {k} differs: {} vs {}",
+            rp[k],
+            r[k]
+        );
+    }
     let row_max: Vec<f64> = (0..n)
         .map(|i| (0..n).map(|k| jac.a[i * n + k].abs()).fold(0.0, f64::max))
         .collect();

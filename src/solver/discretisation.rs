@@ -73,6 +73,8 @@ pub struct Discretisation {
     pub ghost_pressure: f64,
     /// Velocity over which upwinding switches donor smoothly [m s^-1].
     pub upwind_width: f64,
+    /// Set during a residual-only assembly ([`Sink::JACOBIAN`] false).
+    values_only: std::cell::Cell<bool>,
 }
 
 /// Cell-centred quantities shared by several equations.
@@ -181,6 +183,7 @@ impl Discretisation {
         Discretisation {
             ghost_pressure: GHOST_PRESSURE_FACTOR * closures.p_min,
             upwind_width: UPWIND_WIDTH,
+            values_only: std::cell::Cell::new(false),
             grid,
             layout,
             closures,
@@ -213,7 +216,7 @@ impl Discretisation {
             Lin::cst(0.0)
         } else {
             let k = self.layout.idx(f % self.grid.nx(), j, US + phase);
-            Lin::var(k, x[k])
+            self.unknown(x, k)
         }
     }
 
@@ -224,14 +227,25 @@ impl Discretisation {
             Lin::cst(0.0)
         } else {
             let k = self.layout.idx(i, g - 1, VS + phase);
-            Lin::var(k, x[k])
+            self.unknown(x, k)
         }
     }
 
     #[inline]
     fn cell_var(&self, x: &[f64], (i, j): (usize, usize), var: usize) -> Lin<1> {
-        let k = self.layout.idx(i, j, var);
-        Lin::var(k, x[k])
+        self.unknown(x, self.layout.idx(i, j, var))
+    }
+
+    /// Unknown `k` as a `Lin`: with its unit derivative, or as a constant in
+    /// a residual-only assembly (every gradient is then empty, values are
+    /// bit-identical).
+    #[inline]
+    fn unknown(&self, x: &[f64], k: usize) -> Lin<1> {
+        if self.values_only.get() {
+            Lin::cst(x[k])
+        } else {
+            Lin::var(k, x[k])
+        }
     }
 
     /// The cell beyond `c` along `dir` in direction `step` (±1), if any.
@@ -599,8 +613,8 @@ impl Discretisation {
             (face.w_hi / (face.w_lo + face.w_hi), &phi_hi),
         ]);
         let phi_w = self.weight_content(x, face);
-        let us = Lin::<1>::var(face.slot, x[face.slot]);
-        let uf = Lin::<1>::var(face.slot + 1, x[face.slot + 1]);
+        let us = self.unknown(x, face.slot);
+        let uf = self.unknown(x, face.slot + 1);
         let slip_n: Lin<2> = Lin::comb(&[(1.0, &uf), (-1.0, &us)]);
         let slip_t = {
             let ts = self.tangential_velocity(x, face, 0);
@@ -709,8 +723,8 @@ impl Discretisation {
     /// Donor fraction and the solid and fluid volume fluxes through a face of
     /// area `area` (per unit span).
     fn fluxes(&self, x: &[f64], face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
-        let us = Lin::<1>::var(face.slot, x[face.slot]);
-        let uf = Lin::<1>::var(face.slot + 1, x[face.slot + 1]);
+        let us = self.unknown(x, face.slot);
+        let uf = self.unknown(x, face.slot + 1);
         let phi_lo = self.cell_var(x, face.lo, PHI);
         let phi_hi = self.cell_var(x, face.hi, PHI);
         let (w, dw) = self.upwind_weight(us.v);
@@ -805,6 +819,7 @@ impl Discretisation {
         r: &mut [f64],
         sink: &mut S,
     ) {
+        self.values_only.set(!S::JACOBIAN);
         r.fill(0.0);
         self.prepare(x, ws);
         let (nx, ny) = (self.grid.nx(), self.grid.ny());
@@ -881,6 +896,7 @@ impl Discretisation {
                 }
             }
         }
+        self.values_only.set(false);
     }
 
     /// Number of unknowns.

@@ -89,6 +89,9 @@ impl<const N: usize> Lin<N> {
 
 /// Receives Jacobian entries J[row][col] += value.
 pub trait Sink {
+    /// Whether the sink keeps the Jacobian; a residual-only assembly skips
+    /// the gradients altogether.
+    const JACOBIAN: bool = true;
     fn add(&mut self, row: usize, col: u32, value: f64);
 }
 
@@ -96,6 +99,7 @@ pub trait Sink {
 pub struct NoJacobian;
 
 impl Sink for NoJacobian {
+    const JACOBIAN: bool = false;
     #[inline]
     fn add(&mut self, _row: usize, _col: u32, _value: f64) {}
 }

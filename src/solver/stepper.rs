@@ -79,6 +79,9 @@ pub struct Stats {
     pub rejected_newton: usize,
     pub newton_iterations: usize,
     pub jacobians: usize,
+    /// Residual-only assemblies (line-search trials).
+    #[serde(default)]
+    pub residuals: usize,
     /// Times the rescue mode raised its level.
     pub rescues: usize,
 }
@@ -412,7 +415,8 @@ impl Stepper {
             // ν_max cap, sources ∝ |D|) can defeat it for every λ; then the
             // best step tried is taken and the iteration limit decides.
             // The first (full) trial assembles the Jacobian too, as it is
-            // usually accepted; shorter trials assemble residuals only.
+            // usually accepted; shorter trials assemble residuals only
+            // (values only, no gradients: 1.6× cheaper).
             let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
             let mut jacobian_at_cand = false;
@@ -431,6 +435,7 @@ impl Stepper {
                         &mut self.r_cand,
                         &mut NoJacobian,
                     );
+                    self.stats.residuals += 1;
                 }
                 let m = merit(&self.r_cand, &self.row_scale);
                 if m.is_finite() && m <= (1.0 - 1e-4 * lambda) * merit0 {
