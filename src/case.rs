@@ -244,6 +244,10 @@ pub struct Bed {
     pub settle_time: f64,
     /// φ_top of the bed-height definition.
     pub phi_top: f64,
+    /// Relative tolerance of the settling stage. Only its end state is used
+    /// (the bed at rest); 1e-3 halves the settling cost and gives the same
+    /// bed, but see docs/NUMERICS.md §7 before loosening it.
+    pub settle_tolerance: f64,
 }
 
 impl Default for Bed {
@@ -255,6 +259,7 @@ impl Default for Bed {
             init: BedInit::Static,
             settle_time: 200.0,
             phi_top: 0.55,
+            settle_tolerance: 1e-4,
         }
     }
 }
@@ -609,6 +614,12 @@ impl Case {
         }
         check(open_range("bed.phi_top", b.phi_top, 0.0, rcp));
         check(positive("bed.settle_time", b.settle_time));
+        check(range(
+            "bed.settle_tolerance",
+            b.settle_tolerance,
+            1e-10,
+            0.01,
+        ));
         let m = &self.mesh;
         check(range("mesh.height", m.height, 1e-4, 10.0));
         check(open_range("mesh.grading", m.grading, 0.1, 10.0));

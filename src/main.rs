@@ -59,6 +59,9 @@ enum Command {
         /// Simulated time after the tilt [s].
         #[arg(long, default_value_t = 600.0)]
         end: f64,
+        /// Override a case key, as for `run` (e.g. `--set mesh.cells_y=125`).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
 }
 
@@ -104,7 +107,7 @@ fn main() -> ExitCode {
             }
             Err(e) => bad_input(&e.to_string()),
         },
-        Command::Bench { end } => bench(end),
+        Command::Bench { end, set } => bench(end, &set),
     }
 }
 
@@ -308,16 +311,18 @@ fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet:
     }
 }
 
-fn bench(end: f64) -> ExitCode {
+fn bench(end: f64, set: &[String]) -> ExitCode {
+    let mut overrides = vec![
+        format!("time.end={end}"),
+        "time.profiles=[]".into(),
+        "bed.init=settle".into(),
+    ];
+    overrides.extend(set.iter().cloned());
     let case = match Case::parse(
         BENCH_CASE,
         "cases/fig2_phi0_0.592.toml",
         "bench",
-        &[
-            format!("time.end={end}"),
-            "time.profiles=[]".into(),
-            "bed.init=settle".into(),
-        ],
+        &overrides,
     ) {
         Ok(c) => c,
         Err(e) => return bad_input(&e.to_string()),
@@ -335,17 +340,35 @@ fn bench(end: f64) -> ExitCode {
     let wall = start.elapsed().as_secs_f64();
     let steps = outcome.stats.steps + outcome.initial.settle_steps;
     let newton = outcome.stats.newton_iterations + outcome.initial.settle_stats.newton_iterations;
+    let jacobians = outcome.stats.jacobians + outcome.initial.settle_stats.jacobians;
+    let residuals = outcome.stats.residuals + outcome.initial.settle_stats.residuals;
+    let rejected = outcome.stats.rejected_error
+        + outcome.stats.rejected_newton
+        + outcome.initial.settle_stats.rejected_error
+        + outcome.initial.settle_stats.rejected_newton;
     println!(
         "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
         sim.case.bed.settle_time
     );
     println!(
-        "wall {wall:.3} s; steps {steps} ({} settling); Newton iterations {newton}; \
+        "wall {wall:.3} s; steps {steps} ({} settling), {rejected} rejected; \
+         Newton iterations {newton}; Jacobians {jacobians}, residuals {residuals}; \
          {:.0} ns per cell-step; {:.0} ns per cell-Newton-iteration",
         outcome.initial.settle_steps,
         wall * 1e9 / (steps as f64 * cells as f64),
         wall * 1e9 / (newton as f64 * cells as f64)
     );
+    let p_min = outcome
+        .samples
+        .iter()
+        .map(|s| s.p_bottom)
+        .fold(f64::INFINITY, f64::min);
+    if let Some(last) = outcome.samples.last() {
+        println!(
+            "phi0 {:.5}, h0 {:.4e} m; p_bottom min {p_min:.4} Pa; u_surf* at {} s {:.6}",
+            outcome.initial.phi0, outcome.initial.h0, last.t, last.u_surf_star
+        );
+    }
     match outcome.stopped {
         None => ExitCode::SUCCESS,
         Some(s) => {

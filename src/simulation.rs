@@ -290,7 +290,11 @@ impl Simulation {
                 state_from_rows(&layout, &rows, phi_pl0)
             }
         };
-        let mut stepper = Stepper::new(settle_disc, self.stepper_options(), 0.0, x0);
+        let settle_opts = StepperOptions {
+            tolerance: self.case.bed.settle_tolerance,
+            ..self.stepper_options()
+        };
+        let mut stepper = Stepper::new(settle_disc, settle_opts, 0.0, x0);
         if let Some(state) = settled_so_far {
             stepper.restore(state)?;
         }
@@ -328,6 +332,7 @@ impl Simulation {
         // Tilt: keep every field, switch dilatancy on.
         let disc = self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
         stepper.restart(disc, self.case.solver.dt_initial);
+        stepper.opts = self.stepper_options();
         stepper.t = 0.0;
         stepper.stats = Stats::default();
         Ok(Some((stepper, initial, grain_volume_initial)))

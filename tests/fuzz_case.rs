@@ -37,6 +37,7 @@ const KEYS: &[&str] = &[
     "bed.grain_volume",
     "bed.init",
     "bed.settle_time",
+    "bed.settle_tolerance",
     "bed.phi_top",
     "mesh.cells_y",
     "mesh.height",
