@@ -383,15 +383,16 @@ impl<const M: usize> BlockTridiag<M> {
                 for i in 0..=it {
                     let hij = dot(&g.w, &g.basis[i]);
                     h[it][i] = hij;
-                    for k in 0..len {
-                        g.w[k] -= hij * g.basis[i][k];
+                    for (w, v) in g.w.iter_mut().zip(&g.basis[i]) {
+                        *w -= hij * v;
                     }
                 }
                 let hn = norm(&g.w);
                 h[it][it + 1] = hn;
                 if hn > 0.0 {
-                    for k in 0..len {
-                        g.basis[it + 1][k] = g.w[k] / hn;
+                    let inv = 1.0 / hn;
+                    for (v, w) in g.basis[it + 1].iter_mut().zip(&g.w) {
+                        *v = w * inv;
                     }
                 }
                 for i in 0..it {
@@ -420,14 +421,14 @@ impl<const M: usize> BlockTridiag<M> {
                 y[i] = s / h[i][i];
             }
             g.z.fill(0.0);
-            for i in 0..used {
-                for k in 0..len {
-                    g.z[k] += y[i] * g.basis[i][k];
+            for (yi, v) in y.iter().zip(&g.basis).take(used) {
+                for (z, b) in g.z.iter_mut().zip(v) {
+                    *z += yi * b;
                 }
             }
             self.precondition(&mut g.z);
-            for k in 0..len {
-                x[k] += g.z[k];
+            for (xk, z) in x.iter_mut().zip(&g.z) {
+                *xk += z;
             }
             iterations = used;
             if std::env::var_os("DILATANT_DEBUG_GMRES").is_some() {
@@ -462,8 +463,23 @@ impl<const M: usize> Sink for BlockTridiag<M> {
     }
 }
 
+/// Dot product with four partial sums (vectorises; the order is fixed, so
+/// results are deterministic).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let mut s = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            s[k] += x[k] * y[k];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
 fn norm(a: &[f64]) -> f64 {

@@ -371,8 +371,8 @@ impl Stepper {
     fn newton(&mut self) -> Result<(), String> {
         self.trial.copy_from_slice(&self.pred);
         let phi_max = self.disc.closures.contact.phi_rcp;
-        self.solver.clear();
-        self.disc.assemble(
+        assemble_jacobian(
+            &self.disc,
             &self.trial,
             &self.bdf,
             &mut self.ws,
@@ -497,8 +497,8 @@ impl Stepper {
 
     /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
     fn assemble_candidate(&mut self) {
-        self.solver.clear();
-        self.disc.assemble(
+        assemble_jacobian(
+            &self.disc,
             &self.cand,
             &self.bdf,
             &mut self.ws,
@@ -784,6 +784,23 @@ impl Stepper {
         self.disc
             .assemble(&x, &self.bdf, &mut self.ws, &mut self.r, &mut NoJacobian);
         self.r.iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+}
+
+/// Clears `solver` and assembles the residual at `x` into `r` and the
+/// Jacobian into `solver`, dispatching on the solver once (not per entry).
+fn assemble_jacobian(
+    disc: &Discretisation,
+    x: &[f64],
+    bdf: &Bdf,
+    ws: &mut Workspace,
+    r: &mut [f64],
+    solver: &mut LinearSolver,
+) {
+    solver.clear();
+    match solver {
+        LinearSolver::Column(b) => disc.assemble(x, bdf, ws, r, b.as_mut()),
+        LinearSolver::Sparse(s) => disc.assemble(x, bdf, ws, r, s),
     }
 }
 
