@@ -60,8 +60,11 @@ pub fn state_from_rows(layout: &Layout, phi_rows: &[f64], phi_pl: f64) -> Vec<f6
 /// `load` is affine and nondecreasing. P is convex increasing above φ_pl,
 /// so the root above φ_pl is unique; bisection brackets it.
 fn solve_below(c: &Closures, phi_pl: f64, target: impl Fn(f64) -> f64) -> f64 {
-    let p_of = |phi: f64| (c.contact_pressure(phi, phi_pl).value).max(c.p_min);
-    let f = |phi: f64| p_of(phi) - target(phi);
+    // The target is at least P_min, so the root of the unfloored p_c is also
+    // a root of max(p_c, P_min) — the upper end of the floor's plateau,
+    // where every φ in [φ_pl, φ*] would do: taking it keeps the profile
+    // continuous in the load (see `shoot`).
+    let f = |phi: f64| c.contact_pressure(phi, phi_pl).value - target(phi);
     let mut lo = phi_pl;
     let mut hi = c.contact.phi_rcp;
     if f(lo) >= 0.0 {
@@ -101,12 +104,19 @@ fn solve_below(c: &Closures, phi_pl: f64, target: impl Fn(f64) -> f64) -> f64 {
 }
 
 /// The discrete static profile with the top non-empty cell at `s`: cell
-/// floor(s) holds φ_pl (s - floor(s)), cells above are empty.
+/// floor(s) holds φ* (s - floor(s)), cells above are empty. φ* is the
+/// largest packing whose particle pressure is still the floor,
+/// p_c(φ*) = P_min: a cell loaded by a nearly empty one above takes φ*, so
+/// the profile — and its grain volume — is continuous in s. (With φ_pl in
+/// its place the volume jumps at every face by the width of the floor's
+/// plateau, (P_min gap⁵/E)^{1/3} ≈ 3e-4 in φ, and the bisection of
+/// `static_bed` could end on the jump with a negative top cell.)
 fn shoot(grid: &Grid, c: &Closures, phi_pl: f64, g_normal: f64, s: f64) -> Vec<f64> {
     let ny = grid.ny();
     let mut phi = vec![0.0; ny];
     let top = (s.floor() as usize).min(ny - 1);
-    phi[top] = phi_pl * (s - top as f64).clamp(0.0, 1.0);
+    let unloaded = c.contact.invert(c.p_min, phi_pl);
+    phi[top] = unloaded * (s - top as f64).clamp(0.0, 1.0);
     let rho_g = c.material.delta_rho() * g_normal;
     let p_of = |phi: f64| (c.contact_pressure(phi, phi_pl).value).max(c.p_min);
     let mut p_hi = p_of(phi[top]);
@@ -159,6 +169,11 @@ pub fn static_bed(
     let top = (0..ny).rev().find(|&j| best[j] > 0.0).unwrap_or(0);
     let excess = mass(&best) - grain_volume;
     best[top] -= excess / grid.y.width(top);
+    assert!(
+        best[top] >= 0.0,
+        "static bed: negative top cell {} (grain volume not continuous in the surface position)",
+        best[top]
+    );
     best
 }
 
@@ -255,6 +270,32 @@ mod tests {
     /// (reference/data/sedfoam_runs/summary.csv): (φ_pl,0, φ0, h0).
     const SEDFOAM_DEPOSITS: [(f64, f64, f64); 2] =
         [(0.575, 0.59091, 5.04e-3), (0.516, 0.56217, 4.92e-3)];
+
+    /// The grain volume is continuous in the surface position, so the
+    /// bisection always closes in the top cell: no negative φ and the
+    /// volume exact. (A jump of 8e-8 m at every face, the width of the
+    /// P_min plateau, once left φ = -1.2e-4 in the top cell of the
+    /// φ0 = 0.578 bed on 125 cells: that case is the last one here.)
+    #[test]
+    fn static_bed_volume_is_continuous_in_the_surface_position() {
+        let c = Closures::montella2021();
+        let grid = Grid::column(125, 0.03, 1.0, 3e-4);
+        let mass = |phi: &[f64]| (0..125).map(|j| phi[j] * grid.y.width(j)).sum::<f64>();
+        for phi_pl in [0.50, 0.5519467623524307, 0.585] {
+            for face in [10.0, 22.0, 40.0] {
+                let below = mass(&shoot(&grid, &c, phi_pl, 9.81, face - 1e-12));
+                let above = mass(&shoot(&grid, &c, phi_pl, 9.81, face + 1e-12));
+                assert!(
+                    (above - below).abs() < 1e-11,
+                    "φ_pl {phi_pl}, face {face}: volume jumps by {:e} m",
+                    above - below
+                );
+            }
+        }
+        let phi = static_bed(&grid, &c, 0.5519467623524307, 3.05e-3, 9.81);
+        assert!((mass(&phi) - 3.05e-3).abs() < 1e-15);
+        assert!(phi.iter().all(|&p| p >= 0.0), "negative φ in {phi:?}");
+    }
 
     #[test]
     fn static_bed_matches_sedfoam_deposits() {
