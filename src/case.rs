@@ -334,7 +334,7 @@ impl Default for SolverCase {
             dt_max: 2.0,
             dt_initial: 1e-4,
             dt_min: 1e-9,
-            newton_max_iter: 12,
+            newton_max_iter: 20,
             newton_fraction: 0.01,
         }
     }

@@ -43,7 +43,7 @@ impl Default for StepperOptions {
             tolerance: 1e-4,
             scales: [1e-3, 1.0, 1e-3, 1.0, 1e-5, 1e-5, 1e-6, 1e-6],
             newton_fraction: 0.01,
-            newton_max_iter: 12,
+            newton_max_iter: 20,
             dt_min: 1e-9,
             dt_max: 2.0,
             dt_initial: 1e-4,
