@@ -293,3 +293,23 @@ fn runs_are_bit_identical() {
         dilatant::output::profiles_csv(&b.profiles)
     );
 }
+
+/// Empty cells may hold φ ~ -1e-9 (round-off of the upwind fluxes). Their
+/// solid phase must stay regular after the tilt: with φ < 0 counted as a
+/// (negative) solid mass, a bed settled at a loose tolerance made the ghost
+/// solid velocity run away to 1e6 m/s and the step collapse at t = 1e-4 s.
+#[test]
+fn empty_cells_stay_regular_after_a_loosely_settled_tilt() {
+    let (_, out) = run(&[
+        "bed.phi0=0.592",
+        "bed.init=settle",
+        "bed.settle_time=30",
+        "bed.settle_tolerance=1e-3",
+        "mesh.cells_y=125",
+        "time.end=0.5",
+    ]);
+    let p = &out.final_profile;
+    let us = p.us_x.iter().chain(&p.us_y).map(|v| v.abs());
+    let umax = us.fold(0.0, f64::max);
+    assert!(umax < 0.1, "solid velocity {umax:e} m/s");
+}

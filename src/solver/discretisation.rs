@@ -635,14 +635,20 @@ impl Discretisation {
         let dpp: Lin<8> = Lin::comb(&[(1.0 / face.h, &hi.p), (-1.0 / face.h, &lo.p)]);
         let [c_lo, c_hi] = face.corners;
         let (q_lo, q_hi) = (&ws.corners[c_lo], &ws.corners[c_hi]);
+        // The phase fractions of the face volume. A round-off negative φ
+        // (|φ| ≤ 1e-6 is accepted in empty cells) counts as zero: with
+        // φ < 0 the solid inertia c0 ρs φ is negative and outweighs the drag
+        // floor at small steps, and the ghost solid velocity runs away
+        // (seen: |u^s| ~ 1e6 m/s above a bed settled at tol 1e-3).
+        let phi_m = if phi_c.v < 0.0 { Lin::cst(0.0) } else { phi_c };
         for phase in 0..2 {
             let row = face.slot + phase;
             let u = if phase == 0 { &us } else { &uf };
             let fraction: Lin<2> = if phase == 0 {
-                phi_c
+                phi_m
             } else {
                 let mut f = Lin::cst(1.0);
-                f.add(-1.0, &phi_c);
+                f.add(-1.0, &phi_m);
                 f
             };
             let rho = if phase == 0 { m.rho_s } else { m.rho_f };
