@@ -11,8 +11,8 @@
 //! the factored block-tridiagonal part T as right preconditioner, so the
 //! Newton direction is exact. As T is factored exactly, the preconditioned
 //! operator is (T + E) T⁻¹ = I + E T⁻¹: an iteration costs one application
-//! of T⁻¹ and a product with the few extra entries E, not a band product. Blocks have a compile-time size so that the inner
-//! loops unroll.
+//! of T⁻¹ and a product with the few extra entries E, not a band product.
+//! Blocks have a compile-time size so that the inner loops unroll.
 
 use super::LinearError;
 use crate::solver::lin::Sink;
