@@ -7,9 +7,17 @@
 //! stress ratio, so 1% in u_surf checks the stresses to ~0.1%.
 //!
 //! Two combinations run by default (25°, present rheology, both closure
-//! sets, ~20 s each); all eight (both closure sets, both rheology presets,
-//! 25° and 28°) with `cargo test --release --test steady -- --ignored`
-//! (the 28° and Chèvremont flows are 3-10× faster and take ~5 min each).
+//! sets, ~10 s each); the other six are ignored tests, one per combination:
+//! `cargo test --release --test steady -- --ignored` (or name one). Measured
+//! on 0.1.1: sedfoam/present/28° +0.04 % (114 s), sedfoam/Chèvremont/25°
+//! -0.48 % (109 s), paper/present/28° -0.03 % (8 s), paper/Chèvremont/25°
+//! -0.94 % (11 s). The two Chèvremont 28° flows are slow (Δt ~ 2 ms, hours
+//! for 1500 s): φ_pl sits at its lower clip 0.48 in the bottom half of the
+//! fast, dilated layer, and the clip applied after each step makes the
+//! local error of the bottom cells O(1) instead of O(h³) (a known issue).
+//! Where the steady packing is below what a static bed can hold (paper /
+//! Chèvremont / 28°: φ = 0.540 < 0.5408), the bed starts at 0.545 and
+//! dilates to it.
 
 use dilatant::case::Case;
 use dilatant::simulation::{Observer, Simulation, steady_state};
@@ -43,7 +51,9 @@ fn steady(closures: &str, preset: &str, slope: f64, t_end: f64) -> (f64, f64, f6
         format!("rheology.preset={preset}"),
         format!("physics.slope_deg={slope}"),
         format!("bed.phi_top={phi_top}"),
-        format!("bed.phi0={}", exact.phi),
+        // The steady packing may be below the loosest static bed (φ_pl,0 at
+        // its lower clip): start a little denser and let it dilate.
+        format!("bed.phi0={}", exact.phi.max(0.545)),
         format!("time.end={t_end}"),
     ];
     let case = Case::parse("", "steady", "steady", &sets).unwrap();
@@ -85,14 +95,57 @@ fn steady_flow_matches_the_closed_form_paper_closures() {
     check("paper", "montella2021", 25.0, 1500.0);
 }
 
-#[test]
-#[ignore = "long: about 30 minutes; run with --ignored"]
-fn steady_flow_matches_the_closed_form_all_combinations() {
-    for closures in ["sedfoam", "paper"] {
-        for preset in ["montella2021", "chevremont2019"] {
-            for slope in [25.0, 28.0] {
-                check(closures, preset, slope, 1500.0);
-            }
+/// One ignored test per remaining combination, so that they run in
+/// parallel and can be named one at a time.
+macro_rules! ignored_combination {
+    ($name:ident, $closures:expr, $preset:expr, $slope:expr, $why:expr) => {
+        #[test]
+        #[ignore = $why]
+        fn $name() {
+            check($closures, $preset, $slope, 1500.0);
         }
-    }
+    };
 }
+
+ignored_combination!(
+    sedfoam_present_28,
+    "sedfoam",
+    "montella2021",
+    28.0,
+    "long: ~2 min"
+);
+ignored_combination!(
+    sedfoam_chevremont_25,
+    "sedfoam",
+    "chevremont2019",
+    25.0,
+    "long: ~2 min"
+);
+ignored_combination!(
+    sedfoam_chevremont_28,
+    "sedfoam",
+    "chevremont2019",
+    28.0,
+    "very long: hours (φ_pl clip)"
+);
+ignored_combination!(
+    paper_present_28,
+    "paper",
+    "montella2021",
+    28.0,
+    "long: ~10 s"
+);
+ignored_combination!(
+    paper_chevremont_25,
+    "paper",
+    "chevremont2019",
+    25.0,
+    "long: ~10 s"
+);
+ignored_combination!(
+    paper_chevremont_28,
+    "paper",
+    "chevremont2019",
+    28.0,
+    "very long: hours (φ_pl clip)"
+);
