@@ -11,13 +11,15 @@
 //! `cargo test --release --test steady -- --ignored` (or name one). Measured
 //! on 0.1.1: sedfoam/present/28° +0.04 % (114 s), sedfoam/Chèvremont/25°
 //! -0.48 % (109 s), paper/present/28° -0.03 % (8 s), paper/Chèvremont/25°
-//! -0.94 % (11 s). The two Chèvremont 28° flows are slow (Δt ~ 2 ms, hours
-//! for 1500 s): φ_pl sits at its lower clip 0.48 in the bottom half of the
-//! fast, dilated layer, and the clip applied after each step makes the
-//! local error of the bottom cells O(1) instead of O(h³) (a known issue).
-//! Where the steady packing is below what a static bed can hold (paper /
-//! Chèvremont / 28°: φ = 0.540 < 0.5408), the bed starts at 0.545 and
-//! dilates to it.
+//! -0.94 % (11 s). Known failures: sedfoam/Chèvremont/28° is slow (Δt ~
+//! 2 ms, hours for 1500 s): φ_pl sits at its lower clip 0.48 in the bottom
+//! half of the fast, dilated layer, and the clip applied after each step
+//! makes the local error of the bottom cells O(1) instead of O(h³).
+//! paper/Chèvremont/28° has a steady packing (0.540) below the loosest
+//! static bed (0.5408), so its bed starts at 0.545 and dilates; it is not
+//! steady by 1500 s (u_surf +0.29 % over the last 200 s) and at 2500 s is
+//! 1.34 % below the closed form, still rising by 0.06 % per 500 s (no clip
+//! active there; cause not found).
 
 use dilatant::case::Case;
 use dilatant::simulation::{Observer, Simulation, steady_state};
@@ -147,5 +149,5 @@ ignored_combination!(
     "paper",
     "chevremont2019",
     28.0,
-    "very long: hours (φ_pl clip)"
+    "fails: not steady by 1500 s, -1.3 % at 2500 s"
 );
