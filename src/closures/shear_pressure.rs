@@ -65,7 +65,7 @@ pub fn source(k2: f64, pinf: PInf, phi: f64, strain: f64, p_ss: f64) -> Source {
 mod tests {
     use super::*;
     use crate::closures::Closures;
-    use crate::closures::testing::{close, fd};
+    use crate::closures::testing::{close, fd, fd_step};
     use proptest::prelude::*;
 
     #[test]
@@ -100,7 +100,11 @@ mod tests {
             if strain > 1e-4 {
                 close(s.d_strain, fd(|x| c.shear_pressure_source(phi, x, pss).value, strain), 1e-5, "d_strain");
             }
-            close(s.d_p_ss, fd(|x| c.shear_pressure_source(phi, strain, x).value, pss), 1e-6, "d_pss");
+            // The source is linear in p_ss, so a long step is exact, while a
+            // short one loses the derivative in the round-off of a source of
+            // up to 1e4 Pa/s near φ_rcp (seen: 5e-7 relative at h = 1e-6).
+            let h = 1e-2 * pss.max(1.0);
+            close(s.d_p_ss, fd_step(|x| c.shear_pressure_source(phi, strain, x).value, pss, h), 1e-6, "d_pss");
         }
     }
 }
