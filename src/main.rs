@@ -338,14 +338,11 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
         }
     };
     let wall = start.elapsed().as_secs_f64();
-    let steps = outcome.stats.steps + outcome.initial.settle_steps;
-    let newton = outcome.stats.newton_iterations + outcome.initial.settle_stats.newton_iterations;
-    let jacobians = outcome.stats.jacobians + outcome.initial.settle_stats.jacobians;
-    let residuals = outcome.stats.residuals + outcome.initial.settle_stats.residuals;
-    let rejected = outcome.stats.rejected_error
-        + outcome.stats.rejected_newton
-        + outcome.initial.settle_stats.rejected_error
-        + outcome.initial.settle_stats.rejected_newton;
+    let total = outcome.stats.plus(&outcome.initial.settle_stats);
+    let steps = total.steps;
+    let (newton, jacobians, residuals) =
+        (total.newton_iterations, total.jacobians, total.residuals);
+    let rejected = total.rejected_error + total.rejected_newton;
     println!(
         "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
         sim.case.bed.settle_time

@@ -86,6 +86,21 @@ pub struct Stats {
     pub rescues: usize,
 }
 
+impl Stats {
+    /// The counters of two stages together (e.g. settling and avalanche).
+    pub fn plus(&self, o: &Stats) -> Stats {
+        Stats {
+            steps: self.steps + o.steps,
+            rejected_error: self.rejected_error + o.rejected_error,
+            rejected_newton: self.rejected_newton + o.rejected_newton,
+            newton_iterations: self.newton_iterations + o.newton_iterations,
+            jacobians: self.jacobians + o.jacobians,
+            residuals: self.residuals + o.residuals,
+            rescues: self.rescues + o.rescues,
+        }
+    }
+}
+
 /// Why a step could not be taken.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StepError {
