@@ -3,9 +3,30 @@
 //! φ_∞  = φc / (1 + sqrt(I_v))                         eq. (2.14)
 //! δ    = clip(K1 (φ - φ_∞), -δ_max, δ_max)            eq. (2.22)
 //! ∂φ_pl/∂t + u^s·∇φ_pl = -φ_pl δ ‖D^s‖                eq. (2.21)
-//! after which φ_pl is clipped to [φ_pl,min, φ_pl,max] = [0.48, 0.585]
-//! (SedFoam). I_v in φ_∞ uses the total particle pressure, floored at
+//! with φ_pl kept in [φ_pl,min, φ_pl,max] = [0.48, 0.585] (SedFoam clips it
+//! after each step). I_v in φ_∞ uses the total particle pressure, floored at
 //! `phi_inf_p_floor` (1e-6 Pa in SedFoam V3, 0.5 Pa in V1; SEDFOAM.md §1.12).
+//!
+//! The clip is imposed inside the equation, not after the step: a source
+//! that drives φ_pl out of its range is multiplied by the gate
+//! g(ξ) = ξ (2 - ξ) for ξ < 1 (1 beyond), ξ = distance to the bound /
+//! [`CLIP_WIDTH`]. φ_pl then relaxes onto the bound smoothly (rate
+//! |source| / CLIP_WIDTH) and stays there, the limit of the clipped ODE,
+//! while a step-wise clip makes the time-stepping error O(1) wherever the
+//! bound is active (docs/NUMERICS.md §6 item 6).
+
+/// Width of the gate that imposes the φ_pl clip [-].
+pub const CLIP_WIDTH: f64 = 1e-3;
+
+/// Gate g(ξ) = ξ (2 - ξ) for ξ < 1, else 1, and its derivative; C¹ at ξ = 1,
+/// and restoring (negative) below ξ = 0.
+fn gate(xi: f64) -> (f64, f64) {
+    if xi >= 1.0 {
+        (1.0, 0.0)
+    } else {
+        (xi * (2.0 - xi), 2.0 - 2.0 * xi)
+    }
+}
 
 use super::Rheology;
 
@@ -93,16 +114,41 @@ impl Dilatancy {
             };
             (self.k1, -self.k1 * iv_dphi_inf, strain * d_p)
         };
-        Source {
+        let raw = Source {
             value: -phi_pl * delta.value * strain,
             d_phi: -phi_pl * strain * d_delta_d_phi,
             d_phi_pl: -delta.value * strain,
             d_strain: -phi_pl * (delta.value + strain_d_delta_d_strain),
             d_p: -phi_pl * strain_d_delta_d_p,
+        };
+        self.gated(raw, phi_pl)
+    }
+
+    /// The source with the clip imposed: a source towards a bound is gated
+    /// off as φ_pl reaches it (module documentation).
+    fn gated(&self, raw: Source, phi_pl: f64) -> Source {
+        // Distance to the bound the source drives towards, and its sign
+        // in φ_pl.
+        let (xi, d_xi) = if raw.value < 0.0 {
+            ((phi_pl - self.phi_pl_min) / CLIP_WIDTH, 1.0 / CLIP_WIDTH)
+        } else {
+            ((self.phi_pl_max - phi_pl) / CLIP_WIDTH, -1.0 / CLIP_WIDTH)
+        };
+        let (g, dg) = gate(xi);
+        if dg == 0.0 {
+            return raw;
+        }
+        Source {
+            value: raw.value * g,
+            d_phi: raw.d_phi * g,
+            d_phi_pl: raw.d_phi_pl * g + raw.value * dg * d_xi,
+            d_strain: raw.d_strain * g,
+            d_p: raw.d_p * g,
         }
     }
 
-    /// Applies the SedFoam clip of φ_pl.
+    /// The SedFoam clip of φ_pl (a safeguard after the step; the gate keeps
+    /// φ_pl in range).
     pub fn clip_phi_pl(&self, phi_pl: f64) -> f64 {
         phi_pl.clamp(self.phi_pl_min, self.phi_pl_max)
     }
@@ -140,6 +186,30 @@ mod tests {
             1e-12,
             "(2.9)",
         );
+    }
+
+    #[test]
+    fn clip_is_imposed_by_the_gate() {
+        // Dense and sheared (δ > 0): the source drives φ_pl down, to 0.48.
+        let c = Closures::montella2021();
+        let d = &c.dilatancy;
+        let (phi, strain, p) = (0.59, 1.0, 5.0);
+        let far = c.plastic_source(phi, 0.5, strain, p).value;
+        assert!(far < 0.0);
+        let at = c.plastic_source(phi, d.phi_pl_min, strain, p).value;
+        assert_eq!(at, 0.0, "no source at the bound");
+        let near = c.plastic_source(phi, d.phi_pl_min + 0.5 * super::CLIP_WIDTH, strain, p);
+        assert!(
+            near.value < 0.0 && near.value > far,
+            "gated towards the bound"
+        );
+        let below = c.plastic_source(phi, d.phi_pl_min - 1e-4, strain, p).value;
+        assert!(below > 0.0, "restoring below the bound");
+        // Loose (δ < 0): the source drives φ_pl up, to 0.585.
+        let phi = 0.5;
+        assert!(c.plastic_source(phi, 0.55, strain, p).value > 0.0);
+        assert_eq!(c.plastic_source(phi, d.phi_pl_max, strain, p).value, 0.0);
+        assert!(c.plastic_source(phi, d.phi_pl_max + 1e-4, strain, p).value < 0.0);
     }
 
     proptest! {
