@@ -15,3 +15,4 @@ pub mod mesh;
 pub mod output;
 pub mod simulation;
 pub mod solver;
+pub mod steady;

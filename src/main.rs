@@ -268,7 +268,7 @@ fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet:
         );
         println!(
             "  v*_surf final {:.5} (max {:.5} at t = {:.1} s), p_bottom in [{:.3}, {:.3}] Pa; \
-             closed-form steady v* {}",
+             steady v* {} (closed form), {} (in this column)",
             summary.u_surf_star_final,
             summary.u_surf_star_max,
             summary.t_u_surf_max,
@@ -276,7 +276,10 @@ fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet:
             summary.p_bottom_max,
             summary
                 .steady_u_surf_star
-                .map_or("none (below yield)".into(), |v| format!("{v:.5}"))
+                .map_or("none (below yield)".into(), |v| format!("{v:.5}")),
+            summary
+                .steady_u_surf_star_column
+                .map_or("none".into(), |v| format!("{v:.5}"))
         );
         println!("  outputs in {}", dir.display());
     }

@@ -161,8 +161,13 @@ pub struct Summary {
     pub grain_volume_initial: f64,
     pub grain_volume_final: f64,
     pub grain_volume_relative_change: f64,
+    /// Closed form of MODEL.md §9 (uniform layer, φ = φ_∞, no top wall).
     pub steady_u_surf: Option<f64>,
     pub steady_u_surf_star: Option<f64>,
+    /// Steady flow in this column: with the top wall's Couette stress and
+    /// the φ_pl clip (`dilatant::steady`); 1-D columns only.
+    pub steady_u_surf_column: Option<f64>,
+    pub steady_u_surf_star_column: Option<f64>,
     pub steps: usize,
     pub settle_steps: usize,
     pub rejected_steps: usize,
@@ -206,6 +211,7 @@ impl Summary {
             }
         };
         let steady = sim.steady_surface_velocity();
+        let column = sim.steady_column_flow();
         let v = sim.scales.velocity;
         Summary {
             name: sim.case.name.clone(),
@@ -230,6 +236,8 @@ impl Summary {
                 / out.grain_volume_initial,
             steady_u_surf: steady.map(|s| s.u_surf),
             steady_u_surf_star: steady.map(|s| s.u_surf / v),
+            steady_u_surf_column: column.map(|s| s.u_surf),
+            steady_u_surf_star_column: column.map(|s| s.u_surf / v),
             steps: out.stats.steps,
             settle_steps: out.initial.settle_steps,
             rejected_steps: out.stats.rejected_error + out.stats.rejected_newton,

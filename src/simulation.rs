@@ -16,6 +16,8 @@ use crate::solver::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use crate::solver::stepper::{Stats, StepError, Stepper, StepperOptions, StepperState};
 use serde::{Deserialize, Serialize};
 
+pub use crate::steady::{SteadyFlow, SteadyState, steady_flow, steady_state};
+
 /// Width of the periodic column [m] (any value: nothing varies along x).
 const COLUMN_WIDTH: f64 = 3e-4;
 /// Drag floor of the discretisation [kg m^-3 s^-1] (docs/NUMERICS.md §3).
@@ -648,77 +650,25 @@ impl Simulation {
             self.case.bed.grain_volume,
         )
     }
-}
 
-/// The uniform steady flow of MODEL.md §9.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SteadyState {
-    pub iv: f64,
-    pub phi: f64,
-    pub u_surf: f64,
-}
-
-/// Solves μ(I_v) + μ_f(I_v) = tan θ with φ = φ_∞(I_v), then
-/// u_surf = I_v Δρ |g| cos θ M² / (2 ρf νf φ). `None` below yield.
-pub fn steady_state(
-    c: &Closures,
-    slope_deg: f64,
-    gravity: f64,
-    grain_volume: f64,
-) -> Option<SteadyState> {
-    let tan = slope_deg.to_radians().tan();
-    let excess = |iv: f64| {
-        let phi = c.rheology.phi_c / (1.0 + iv.sqrt());
-        c.rheology.mu(iv) + fluid_friction(c, phi, iv) - tan
-    };
-    let (mut lo, mut hi) = (1e-14f64, 1.0f64);
-    if excess(lo) > 0.0 || excess(hi) < 0.0 {
-        return None;
-    }
-    for _ in 0..200 {
-        let mid = (lo * hi).sqrt();
-        if excess(mid) < 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
+    /// Steady flow in this column (top wall, φ_pl clip; `crate::steady`);
+    /// `None` below yield or on a grid that is not a single column.
+    pub fn steady_column_flow(&self) -> Option<SteadyFlow> {
+        if !self.grid.is_column() {
+            return None;
         }
-    }
-    let iv = (lo * hi).sqrt();
-    let phi = c.rheology.phi_c / (1.0 + iv.sqrt());
-    let cos = slope_deg.to_radians().cos();
-    let m = &c.material;
-    let u_surf =
-        iv * m.delta_rho() * gravity * cos * grain_volume * grain_volume / (2.0 * m.eta_f() * phi);
-    Some(SteadyState { iv, phi, u_surf })
-}
-
-/// μ_f = τ^f_xy / P in simple shear at (φ, I_v), by closure form.
-fn fluid_friction(c: &Closures, phi: f64, iv: f64) -> f64 {
-    use crate::closures::Form;
-    match c.fluid_stress {
-        Form::Sedfoam => (1.0 + 2.5 * phi / (1.0 - (phi / c.phi_mg).min(0.99))) * iv,
-        Form::Paper => (1.0 - phi) * (iv + 2.5 * phi * iv.sqrt()),
+        steady_flow(
+            &self.closures,
+            self.case.physics.slope_deg,
+            self.case.physics.gravity,
+            self.case.bed.grain_volume,
+            Some(self.case.mesh.height),
+            2000,
+        )
     }
 }
 
 /// One variable of the single column, by row.
 pub fn column(l: &Layout, x: &[f64], var: usize) -> Vec<f64> {
     (0..l.ny).map(|j| x[l.idx(0, j, var)]).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn steady_state_matches_the_published_closed_form() {
-        // MODEL.md §9: the closed form with SedFoam's closures gives
-        // v* ≈ 0.0118 at 25° with the present rheology.
-        let c = Closures::montella2021();
-        let s = steady_state(&c, 25.0, 9.81, 3.05e-3).unwrap();
-        let v_star = s.u_surf / (9.81f64 * 160e-6).sqrt();
-        assert!((v_star - 0.0118).abs() < 0.0005, "v* = {v_star}");
-        // Below yield (tan θ < μs) there is no flow.
-        assert!(steady_state(&c, 20.0, 9.81, 3.05e-3).is_none());
-    }
 }

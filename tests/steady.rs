@@ -6,60 +6,54 @@
 //! pressure and all). Near yield u_surf is 8–15× more sensitive than the
 //! stress ratio, so 1% in u_surf checks the stresses to ~0.1%.
 //!
-//! Two combinations run by default (25°, present rheology, both closure
-//! sets, ~10 s each); the other six are ignored tests, one per combination:
-//! `cargo test --release --test steady -- --ignored` (or name one). Measured
-//! on 0.1.1: sedfoam/present/28° +0.04 % (114 s), sedfoam/Chèvremont/25°
-//! -0.48 % (109 s), paper/present/28° -0.03 % (8 s), paper/Chèvremont/25°
-//! -0.94 % (11 s). Known failures: sedfoam/Chèvremont/28° is slow (Δt ~
-//! 2 ms, hours for 1500 s): φ_pl sits at its lower clip 0.48 in the bottom
-//! half of the fast, dilated layer, and the clip applied after each step
-//! makes the local error of the bottom cells O(1) instead of O(h³).
-//! paper/Chèvremont/28° has a steady packing (0.540) below the loosest
-//! static bed (0.5408), so its bed starts at 0.545 and dilates; it is not
-//! steady by 1500 s (u_surf +0.29 % over the last 200 s) and at 2500 s is
-//! 1.34 % below the closed form, still rising by 0.06 % per 500 s (no clip
-//! active there; cause not found).
+//! The reference is the steady flow of `dilatant::steady` in this column:
+//! the closed form of MODEL.md §9 (φ = φ_∞ at every depth) integrated with
+//! the two things the closed form leaves out: the Couette stress of the
+//! clear fluid between the bed and the no-slip top wall (MODEL.md §5),
+//! η_f u_surf/(h1 - h) ≈ 0.002–0.03 Pa, which lowers u_surf by 0.25–1.5 %
+//! (it is what kept the Chèvremont flows 1–1.5 % below the closed form),
+//! and φ_pl pinned on its clip where that binds (Chèvremont rheology,
+//! SedFoam closures, ≥ 27°: the dilated lower layer would need
+//! φ_pl < 0.48; a further -1.4 % at 28°). The tests print both numbers;
+//! `cargo run --release --example steady_reference` tabulates them.
+//!
+//! All eight combinations (both closure sets, both rheology presets, 25°
+//! and 28°) run in the default tests, one test each.
 
 use dilatant::case::Case;
-use dilatant::simulation::{Observer, Simulation, steady_state};
+use dilatant::simulation::{Observer, Simulation};
+use dilatant::steady::{steady_flow, steady_state};
 
 struct Quiet;
 impl Observer for Quiet {}
 
-/// Runs to `t_end` and returns (u_surf at the end, at t_end - 200 s, closed form).
-fn steady(closures: &str, preset: &str, slope: f64, t_end: f64) -> (f64, f64, f64) {
-    let case = Case::parse("", "steady", "steady", &[]).unwrap();
-    let probe = Simulation::new(case);
-    let mut c = probe.closures.clone();
-    c.rheology = dilatant::case::RheologyCase {
-        preset: match preset {
-            "montella2021" => dilatant::case::RheologyPreset::Montella2021,
-            _ => dilatant::case::RheologyPreset::Chevremont2019,
-        },
-        ..Default::default()
-    }
-    .resolve();
-    if closures == "paper" {
-        c.drag = dilatant::closures::Form::Paper;
-        c.fluid_stress = dilatant::closures::Form::Paper;
-        c.shear_pressure = dilatant::closures::Form::Paper;
-    }
-    let exact = steady_state(&c, slope, 9.81, 3.05e-3).expect("above yield");
-    // The bed surface is where φ drops below half the steady packing.
-    let phi_top = 0.5 * exact.phi;
-    let sets = [
+/// The case of one combination (closures, rheology preset, slope).
+fn sets(closures: &str, preset: &str, slope: f64) -> Vec<String> {
+    vec![
         format!("closures={closures}"),
         format!("rheology.preset={preset}"),
         format!("physics.slope_deg={slope}"),
-        format!("bed.phi_top={phi_top}"),
+    ]
+}
+
+/// Runs to `t_end`; asserts that u_surf changed by < 0.2 % over the last
+/// 200 s and is within 1 % of the reference.
+fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
+    let base = sets(closures, preset, slope);
+    let probe = Simulation::new(Case::parse("", "steady", "steady", &base).unwrap());
+    let (c, height) = (&probe.closures, probe.case.mesh.height);
+    let closed = steady_state(c, slope, 9.81, 3.05e-3).expect("above yield");
+    let reference = steady_flow(c, slope, 9.81, 3.05e-3, Some(height), 2000).expect("above yield");
+    let mut all = base;
+    all.extend([
+        // The bed surface is where φ drops below half the steady packing.
+        format!("bed.phi_top={}", 0.5 * closed.phi),
         // The steady packing may be below the loosest static bed (φ_pl,0 at
         // its lower clip): start a little denser and let it dilate.
-        format!("bed.phi0={}", exact.phi.max(0.545)),
+        format!("bed.phi0={}", closed.phi.max(0.545)),
         format!("time.end={t_end}"),
-    ];
-    let case = Case::parse("", "steady", "steady", &sets).unwrap();
-    let sim = Simulation::new(case);
+    ]);
+    let sim = Simulation::new(Case::parse("", "steady", "steady", &all).unwrap());
     let out = sim.run(&mut Quiet).unwrap();
     assert!(out.stopped.is_none(), "{:?}", out.stopped);
     let last = out.samples.last().unwrap();
@@ -69,20 +63,27 @@ fn steady(closures: &str, preset: &str, slope: f64, t_end: f64) -> (f64, f64, f6
         .rev()
         .find(|s| s.t <= t_end - 200.0)
         .unwrap();
-    (last.u_surf, before.u_surf, exact.u_surf)
-}
-
-fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
-    let (u, u_before, exact) = steady(closures, preset, slope, t_end);
-    let drift = (u - u_before).abs() / u;
+    let u = last.u_surf;
+    let name = format!("{closures}/{preset}/{slope}°");
+    let drift = (u - before.u_surf).abs() / u;
+    let error = (u - reference.u_surf) / reference.u_surf;
+    println!(
+        "{name}: u_surf {u:.6e}, reference {:.6e} ({:+.2} %, clip binds on {:.0} % of the load), \
+         closed form {:.6e} ({:+.2} %), drift {drift:.1e} over 200 s",
+        reference.u_surf,
+        100.0 * error,
+        100.0 * reference.clipped_fraction,
+        closed.u_surf,
+        100.0 * (u / closed.u_surf - 1.0)
+    );
     assert!(
         drift < 2e-3,
-        "{closures}/{preset}/{slope}°: not steady, u_surf changed by {drift:.1e} over 200 s"
+        "{name}: not steady, u_surf changed by {drift:.1e} over 200 s"
     );
-    let error = (u - exact) / exact;
     assert!(
         error.abs() < 0.01,
-        "{closures}/{preset}/{slope}°: u_surf {u:.6e} vs closed form {exact:.6e} ({:+.2}%)",
+        "{name}: u_surf {u:.6e} vs reference {:.6e} ({:+.2}%)",
+        reference.u_surf,
         100.0 * error
     );
 }
@@ -97,57 +98,42 @@ fn steady_flow_matches_the_closed_form_paper_closures() {
     check("paper", "montella2021", 25.0, 1500.0);
 }
 
-/// One ignored test per remaining combination, so that they run in
-/// parallel and can be named one at a time.
-macro_rules! ignored_combination {
-    ($name:ident, $closures:expr, $preset:expr, $slope:expr, $why:expr) => {
+/// One test per remaining combination (they run in parallel and can be
+/// named one at a time). Measured on 0.1.2 (250 cells, against the column
+/// reference): sedfoam/present/28° +0.37 %, sedfoam/Chèvremont/25° +0.32 %,
+/// sedfoam/Chèvremont/28° +0.26 % (the clip binds on 45 % of the load;
+/// -2.65 % from the closed form), paper/present/28° +0.36 %,
+/// paper/Chèvremont/25° +0.09 %, paper/Chèvremont/28° +0.20 % (+0.05 % on
+/// 500 cells, +0.65 % on 125: the discrete flow converges to the
+/// reference). All eight take ~1 min on two threads. The paper closures
+/// approach their steady state algebraically, not exponentially: with
+/// (2.15) p_∞(φ_∞) = P exactly, the contact pressure must vanish, and
+/// p_c ∝ (φ - φ_pl)³ restores ever more weakly; their Chèvremont flows
+/// run 3000 s.
+macro_rules! combination {
+    ($name:ident, $closures:expr, $preset:expr, $slope:expr, $t_end:expr) => {
         #[test]
-        #[ignore = $why]
         fn $name() {
-            check($closures, $preset, $slope, 1500.0);
+            check($closures, $preset, $slope, $t_end);
         }
     };
 }
 
-ignored_combination!(
-    sedfoam_present_28,
-    "sedfoam",
-    "montella2021",
-    28.0,
-    "long: ~2 min"
-);
-ignored_combination!(
+combination!(sedfoam_present_28, "sedfoam", "montella2021", 28.0, 1500.0);
+combination!(
     sedfoam_chevremont_25,
     "sedfoam",
     "chevremont2019",
     25.0,
-    "long: ~2 min"
+    1500.0
 );
-ignored_combination!(
+combination!(
     sedfoam_chevremont_28,
     "sedfoam",
     "chevremont2019",
     28.0,
-    "very long: hours (φ_pl clip)"
+    1500.0
 );
-ignored_combination!(
-    paper_present_28,
-    "paper",
-    "montella2021",
-    28.0,
-    "long: ~10 s"
-);
-ignored_combination!(
-    paper_chevremont_25,
-    "paper",
-    "chevremont2019",
-    25.0,
-    "long: ~10 s"
-);
-ignored_combination!(
-    paper_chevremont_28,
-    "paper",
-    "chevremont2019",
-    28.0,
-    "fails: not steady by 1500 s, -1.3 % at 2500 s"
-);
+combination!(paper_present_28, "paper", "montella2021", 28.0, 1500.0);
+combination!(paper_chevremont_25, "paper", "chevremont2019", 25.0, 3000.0);
+combination!(paper_chevremont_28, "paper", "chevremont2019", 28.0, 3000.0);
