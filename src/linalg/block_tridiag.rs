@@ -4,7 +4,12 @@
 //! Jacobian is block tridiagonal with M×M blocks (L_j, D_j, U_j). After row
 //! and column equilibration the block Thomas algorithm runs
 //!   D'_0 = D_0,  D'_j = D_j - L_j D'_{j-1}^{-1} U_{j-1},
-//! with partially pivoted LU of each D'_j, then back-substitution: O(n M³).
+//! with D'_j inverted explicitly (Gauss–Jordan, partial pivoting), then
+//! back-substitution: O(n M³). Blocks are stored by columns
+//! (`block[c][r]` is entry (r, c)), so that every kernel (block products,
+//! block times vector, the inverse's eliminations) runs over contiguous
+//! columns of M values and vectorises; the preconditioner is three dense
+//! block-vector products per row.
 //! A few couplings of the discretisation reach two rows (the weight rule and
 //! the normal stresses, docs/NUMERICS.md §6); those entries are kept aside,
 //! and the full system is solved by GMRES on the equilibrated matrix with
@@ -17,6 +22,7 @@
 use super::LinearError;
 use crate::solver::lin::Sink;
 
+/// An M×M block stored by columns: `b[c][r]` is entry (r, c).
 type Block<const M: usize> = [[f64; M]; M];
 
 pub struct BlockTridiag<const M: usize> {
@@ -26,7 +32,7 @@ pub struct BlockTridiag<const M: usize> {
     upper: Vec<Block<M>>,
     /// Entries outside the band: (row, col, value).
     extra: Vec<(usize, usize, f64)>,
-    piv: Vec<[usize; M]>,
+    /// X_j = D'_j⁻¹ U_j of the factorisation (`diag` then holds D'_j⁻¹).
     x: Vec<Block<M>>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
@@ -49,89 +55,102 @@ const GMRES_MAX: usize = 30;
 /// Relative residual at which GMRES stops.
 const GMRES_TOL: f64 = 1e-12;
 
-/// In-place LU with partial pivoting; `false` on an exactly zero pivot.
-fn lu_factor<const M: usize>(a: &mut Block<M>, piv: &mut [usize; M]) -> bool {
+/// y += A x.
+#[inline(always)]
+fn mat_vec_add<const M: usize>(a: &Block<M>, x: &[f64; M], y: &mut [f64; M]) {
+    for c in 0..M {
+        let xc = x[c];
+        for r in 0..M {
+            y[r] += a[c][r] * xc;
+        }
+    }
+}
+
+/// y -= A x.
+#[inline(always)]
+fn mat_vec_sub<const M: usize>(a: &Block<M>, x: &[f64; M], y: &mut [f64; M]) {
+    for c in 0..M {
+        let xc = x[c];
+        for r in 0..M {
+            y[r] -= a[c][r] * xc;
+        }
+    }
+}
+
+/// C -= A B.
+#[inline(always)]
+fn mat_mul_sub<const M: usize>(a: &Block<M>, b: &Block<M>, c: &mut Block<M>) {
+    for k in 0..M {
+        for i in 0..M {
+            let bik = b[k][i];
+            for r in 0..M {
+                c[k][r] -= a[i][r] * bik;
+            }
+        }
+    }
+}
+
+/// A B.
+#[inline(always)]
+fn mat_mul<const M: usize>(a: &Block<M>, b: &Block<M>) -> Block<M> {
+    let mut c = [[0.0; M]; M];
+    for k in 0..M {
+        for i in 0..M {
+            let bik = b[k][i];
+            for r in 0..M {
+                c[k][r] += a[i][r] * bik;
+            }
+        }
+    }
+    c
+}
+
+/// A⁻¹ by Gauss–Jordan elimination with partial pivoting; `None` on an
+/// exactly zero (or non-finite) pivot. The blocks are equilibrated first,
+/// so the explicit inverse loses nothing that matters against LU solves;
+/// GMRES corrects the rest to its tolerance.
+fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
+    let mut m = *a;
+    let mut inv = [[0.0; M]; M];
+    for (k, col) in inv.iter_mut().enumerate() {
+        col[k] = 1.0;
+    }
     for k in 0..M {
         let mut p = k;
-        let mut best = a[k][k].abs();
-        for (r, row) in a.iter().enumerate().skip(k + 1) {
-            if row[k].abs() > best {
-                best = row[k].abs();
+        let mut best = m[k][k].abs();
+        for r in (k + 1)..M {
+            if m[k][r].abs() > best {
+                best = m[k][r].abs();
                 p = r;
             }
         }
-        piv[k] = p;
-        if best == 0.0 {
-            return false;
+        if best == 0.0 || !best.is_finite() {
+            return None;
         }
-        a.swap(k, p);
-        let inv = 1.0 / a[k][k];
-        let pivot_row = a[k];
-        for row in a.iter_mut().skip(k + 1) {
-            let l = row[k] * inv;
-            row[k] = l;
-            if l != 0.0 {
-                for c in (k + 1)..M {
-                    row[c] -= l * pivot_row[c];
-                }
+        if p != k {
+            for c in 0..M {
+                m[c].swap(k, p);
+                inv[c].swap(k, p);
+            }
+        }
+        let scale = 1.0 / m[k][k];
+        for c in 0..M {
+            m[c][k] *= scale;
+            inv[c][k] *= scale;
+        }
+        // Eliminate column k from every other row (row k itself has a zero
+        // factor, so the loops need no branch).
+        let mut factor = m[k];
+        factor[k] = 0.0;
+        for c in 0..M {
+            let (mk, ik) = (m[c][k], inv[c][k]);
+            for r in 0..M {
+                m[c][r] -= factor[r] * mk;
+                inv[c][r] -= factor[r] * ik;
             }
         }
     }
-    true
-}
-
-/// Solves (LU) x = b in place.
-fn lu_solve<const M: usize>(lu: &Block<M>, piv: &[usize; M], b: &mut [f64; M]) {
-    for k in 0..M {
-        b.swap(k, piv[k]);
-    }
-    for r in 1..M {
-        let mut s = b[r];
-        for c in 0..r {
-            s -= lu[r][c] * b[c];
-        }
-        b[r] = s;
-    }
-    for r in (0..M).rev() {
-        let mut s = b[r];
-        for c in (r + 1)..M {
-            s -= lu[r][c] * b[c];
-        }
-        b[r] = s / lu[r][r];
-    }
-}
-
-/// Solves (LU) X = B in place for the M columns of B.
-fn lu_solve_block<const M: usize>(lu: &Block<M>, piv: &[usize; M], b: &mut Block<M>) {
-    for k in 0..M {
-        b.swap(k, piv[k]);
-    }
-    for r in 1..M {
-        for c in 0..r {
-            let l = lu[r][c];
-            if l != 0.0 {
-                let src = b[c];
-                for (dst, s) in b[r].iter_mut().zip(src) {
-                    *dst -= l * s;
-                }
-            }
-        }
-    }
-    for r in (0..M).rev() {
-        for c in (r + 1)..M {
-            let u = lu[r][c];
-            if u != 0.0 {
-                let src = b[c];
-                for (dst, s) in b[r].iter_mut().zip(src) {
-                    *dst -= u * s;
-                }
-            }
-        }
-        let inv = 1.0 / lu[r][r];
-        for v in b[r].iter_mut() {
-            *v *= inv;
-        }
-    }
+    Some(inv)
 }
 
 impl<const M: usize> BlockTridiag<M> {
@@ -143,7 +162,6 @@ impl<const M: usize> BlockTridiag<M> {
             diag: vec![[[0.0; M]; M]; n],
             upper: vec![[[0.0; M]; M]; n],
             extra: Vec::new(),
-            piv: vec![[0; M]; n],
             x: vec![[[0.0; M]; M]; n],
             row_scale: vec![0.0; n * M],
             col_scale: vec![0.0; n * M],
@@ -190,23 +208,28 @@ impl<const M: usize> BlockTridiag<M> {
     fn equilibrate(&mut self) -> Result<(), LinearError> {
         let n = self.n;
         for j in 0..n {
+            let mut big = [0.0f64; M];
+            for c in 0..M {
+                for r in 0..M {
+                    big[r] = big[r]
+                        .max(self.diag[j][c][r].abs())
+                        .max(self.lower[j][c][r].abs())
+                        .max(self.upper[j][c][r].abs());
+                }
+            }
+            if big.contains(&0.0) {
+                return Err(LinearError::SingularBlock { block: j });
+            }
+            let mut s = [0.0f64; M];
             for r in 0..M {
-                let mut big = 0.0f64;
-                for c in 0..M {
-                    big = big
-                        .max(self.diag[j][r][c].abs())
-                        .max(self.lower[j][r][c].abs())
-                        .max(self.upper[j][r][c].abs());
-                }
-                if big == 0.0 {
-                    return Err(LinearError::SingularBlock { block: j });
-                }
-                let s = 1.0 / big;
-                self.row_scale[j * M + r] = s;
-                for c in 0..M {
-                    self.diag[j][r][c] *= s;
-                    self.lower[j][r][c] *= s;
-                    self.upper[j][r][c] *= s;
+                s[r] = 1.0 / big[r];
+                self.row_scale[j * M + r] = s[r];
+            }
+            for c in 0..M {
+                for r in 0..M {
+                    self.diag[j][c][r] *= s[r];
+                    self.lower[j][c][r] *= s[r];
+                    self.upper[j][c][r] *= s[r];
                 }
             }
         }
@@ -214,23 +237,27 @@ impl<const M: usize> BlockTridiag<M> {
             for c in 0..M {
                 let mut big = 0.0f64;
                 for r in 0..M {
-                    big = big.max(self.diag[j][r][c].abs());
+                    big = big.max(self.diag[j][c][r].abs());
                     if j + 1 < n {
-                        big = big.max(self.lower[j + 1][r][c].abs());
+                        big = big.max(self.lower[j + 1][c][r].abs());
                     }
                     if j > 0 {
-                        big = big.max(self.upper[j - 1][r][c].abs());
+                        big = big.max(self.upper[j - 1][c][r].abs());
                     }
                 }
                 let s = if big > 0.0 { 1.0 / big } else { 1.0 };
                 self.col_scale[j * M + c] = s;
                 for r in 0..M {
-                    self.diag[j][r][c] *= s;
-                    if j + 1 < n {
-                        self.lower[j + 1][r][c] *= s;
+                    self.diag[j][c][r] *= s;
+                }
+                if j + 1 < n {
+                    for r in 0..M {
+                        self.lower[j + 1][c][r] *= s;
                     }
-                    if j > 0 {
-                        self.upper[j - 1][r][c] *= s;
+                }
+                if j > 0 {
+                    for r in 0..M {
+                        self.upper[j - 1][c][r] *= s;
                     }
                 }
             }
@@ -241,33 +268,18 @@ impl<const M: usize> BlockTridiag<M> {
         Ok(())
     }
 
-    /// Factors the equilibrated block-tridiagonal part in place.
+    /// Factors the equilibrated block-tridiagonal part in place:
+    /// D'_j = D_j - L_j X_{j-1}, `diag[j]` ← D'_j⁻¹, X_j = D'_j⁻¹ U_j.
     fn factor(&mut self) -> Result<(), LinearError> {
         let n = self.n;
         for j in 0..n {
             if j > 0 {
-                // D_j -= L_j X_{j-1}.
-                let l = self.lower[j];
-                let xp = self.x[j - 1];
-                let d = &mut self.diag[j];
-                for r in 0..M {
-                    for k in 0..M {
-                        let lrk = l[r][k];
-                        if lrk != 0.0 {
-                            for c in 0..M {
-                                d[r][c] -= lrk * xp[k][c];
-                            }
-                        }
-                    }
-                }
+                let (l, xp) = (self.lower[j], self.x[j - 1]);
+                mat_mul_sub(&l, &xp, &mut self.diag[j]);
             }
-            if !lu_factor(&mut self.diag[j], &mut self.piv[j]) {
-                return Err(LinearError::SingularBlock { block: j });
-            }
+            self.diag[j] = invert(&self.diag[j]).ok_or(LinearError::SingularBlock { block: j })?;
             if j + 1 < n {
-                let mut u = self.upper[j];
-                lu_solve_block(&self.diag[j], &self.piv[j], &mut u);
-                self.x[j] = u;
+                self.x[j] = mat_mul(&self.diag[j], &self.upper[j]);
             }
         }
         Ok(())
@@ -281,30 +293,21 @@ impl<const M: usize> BlockTridiag<M> {
             let mut z = [0.0; M];
             z.copy_from_slice(&b[j * M..(j + 1) * M]);
             if j > 0 {
-                let l = &self.lower[j];
-                for r in 0..M {
-                    let mut s = 0.0;
-                    for k in 0..M {
-                        s += l[r][k] * z_prev[k];
-                    }
-                    z[r] -= s;
-                }
+                mat_vec_sub(&self.lower[j], &z_prev, &mut z);
             }
-            lu_solve(&self.diag[j], &self.piv[j], &mut z);
-            b[j * M..(j + 1) * M].copy_from_slice(&z);
-            z_prev = z;
+            let mut y = [0.0; M];
+            mat_vec_add(&self.diag[j], &z, &mut y);
+            b[j * M..(j + 1) * M].copy_from_slice(&y);
+            z_prev = y;
         }
         for j in (0..n.saturating_sub(1)).rev() {
             let (head, tail) = b.split_at_mut((j + 1) * M);
-            let next = &tail[..M];
-            let xj = &self.x[j];
-            for r in 0..M {
-                let mut s = 0.0;
-                for c in 0..M {
-                    s += xj[r][c] * next[c];
-                }
-                head[j * M + r] -= s;
-            }
+            let mut next = [0.0; M];
+            next.copy_from_slice(&tail[..M]);
+            let mut z = [0.0; M];
+            z.copy_from_slice(&head[j * M..]);
+            mat_vec_sub(&self.x[j], &next, &mut z);
+            head[j * M..].copy_from_slice(&z);
         }
     }
 
@@ -452,11 +455,11 @@ impl<const M: usize> Sink for BlockTridiag<M> {
         let (br, bc) = (row / M, col / M);
         let (r, c) = (row % M, col % M);
         if bc == br {
-            self.diag[br][r][c] += value;
+            self.diag[br][c][r] += value;
         } else if bc + 1 == br {
-            self.lower[br][r][c] += value;
+            self.lower[br][c][r] += value;
         } else if bc == br + 1 {
-            self.upper[br][r][c] += value;
+            self.upper[br][c][r] += value;
         } else {
             self.extra.push((row, col, value));
         }
@@ -494,20 +497,21 @@ fn band_multiply<const M: usize>(
     x: &[f64],
     y: &mut [f64],
 ) {
+    let part = |j: usize| -> [f64; M] {
+        let mut v = [0.0; M];
+        v.copy_from_slice(&x[j * M..(j + 1) * M]);
+        v
+    };
     for j in 0..n {
-        for r in 0..M {
-            let mut s = 0.0;
-            for c in 0..M {
-                s += diag[j][r][c] * x[j * M + c];
-                if j > 0 {
-                    s += lower[j][r][c] * x[(j - 1) * M + c];
-                }
-                if j + 1 < n {
-                    s += upper[j][r][c] * x[(j + 1) * M + c];
-                }
-            }
-            y[j * M + r] = s;
+        let mut s = [0.0; M];
+        mat_vec_add(&diag[j], &part(j), &mut s);
+        if j > 0 {
+            mat_vec_add(&lower[j], &part(j - 1), &mut s);
         }
+        if j + 1 < n {
+            mat_vec_add(&upper[j], &part(j + 1), &mut s);
+        }
+        y[j * M..(j + 1) * M].copy_from_slice(&s);
     }
 }
 
