@@ -313,3 +313,26 @@ fn empty_cells_stay_regular_after_a_loosely_settled_tilt() {
     let umax = us.fold(0.0, f64::max);
     assert!(umax < 0.1, "solid velocity {umax:e} m/s");
 }
+
+/// Negative round-off content above a settling suspension must not gather
+/// at the top wall: counted with its sign in the weight it was buoyant,
+/// rose with the fluid counter-flow, and the 250-cell settling at
+/// tolerance 1e-3 stalled at t = 0.09 s on a cell stuck at φ = -1e-6
+/// (0.1.2). With its magnitude as weight it settles and meets the
+/// positive ghost content.
+#[test]
+fn negative_ghost_content_does_not_gather_at_the_top_wall() {
+    let (_, out) = run(&[
+        "bed.phi0=0.592",
+        "bed.init=settle",
+        "bed.settle_time=20",
+        "bed.settle_tolerance=1e-3",
+        "mesh.cells_y=250",
+        "time.end=0.01",
+        "time.profiles=[0.0]",
+    ]);
+    let settled = &out.profiles[0];
+    let top = settled.phi.len() - 10;
+    let worst = settled.phi[top..].iter().copied().fold(0.0, f64::min);
+    assert!(worst > -1e-7, "top cells hold φ down to {worst:e}");
+}

@@ -612,7 +612,18 @@ impl Discretisation {
             (face.w_lo / (face.w_lo + face.w_hi), &phi_lo),
             (face.w_hi / (face.w_lo + face.w_hi), &phi_hi),
         ]);
-        let phi_w = self.weight_content(x, face);
+        // A round-off negative content (empty cells) weighs as its magnitude,
+        // so that it settles like positive ghost content instead of rising
+        // to the top wall and accumulating there (measured: the top cell
+        // drifted to φ = -1e-5 while settling at tolerance 1e-3).
+        let phi_w = {
+            let w = self.weight_content(x, face);
+            if w.v < 0.0 {
+                Lin::comb(&[(-1.0, &w)])
+            } else {
+                w
+            }
+        };
         let us = self.unknown(x, face.slot);
         let uf = self.unknown(x, face.slot + 1);
         let slip_n: Lin<2> = Lin::comb(&[(1.0, &uf), (-1.0, &us)]);
