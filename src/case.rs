@@ -245,8 +245,9 @@ pub struct Bed {
     /// φ_top of the bed-height definition.
     pub phi_top: f64,
     /// Relative tolerance of the settling stage. Only its end state is used
-    /// (the bed at rest); 1e-3 halves the settling cost and gives the same
-    /// bed, but see docs/NUMERICS.md §7 before loosening it.
+    /// (the bed at rest, an equilibrium independent of the path to it):
+    /// 1e-3 costs half the steps of 1e-4 and gives the same bed
+    /// (docs/NUMERICS.md §7).
     pub settle_tolerance: f64,
 }
 
@@ -259,7 +260,7 @@ impl Default for Bed {
             init: BedInit::Static,
             settle_time: 200.0,
             phi_top: 0.55,
-            settle_tolerance: 1e-4,
+            settle_tolerance: 1e-3,
         }
     }
 }
