@@ -10,6 +10,7 @@
 
 pub mod case;
 pub mod closures;
+pub mod debug;
 pub mod linalg;
 pub mod mesh;
 pub mod output;

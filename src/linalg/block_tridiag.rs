@@ -434,7 +434,7 @@ impl<const M: usize> BlockTridiag<M> {
                 *xk += z;
             }
             iterations = used;
-            if std::env::var_os("DILATANT_DEBUG_GMRES").is_some() {
+            if crate::debug::switches().gmres {
                 eprintln!(
                     "gmres {used} its, residual {:.3e} of {:.3e}",
                     e[used].abs(),

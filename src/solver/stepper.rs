@@ -528,10 +528,7 @@ impl Stepper {
 
     /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
     fn debug_newton(&self, it: usize, size: f64, lambda: f64) {
-        let Some(t0) = std::env::var("DILATANT_DEBUG_NEWTON")
-            .ok()
-            .and_then(|v| v.parse::<f64>().ok())
-        else {
+        let Some(t0) = crate::debug::switches().newton_from else {
             return;
         };
         if self.t < t0 {
@@ -547,7 +544,7 @@ impl Stepper {
             }
         }
         let (i, j, var) = l.locate(at);
-        if std::env::var_os("DILATANT_DEBUG_CELLS").is_some() {
+        if crate::debug::switches().cells {
             for jj in j.saturating_sub(2)..(j + 3).min(l.ny) {
                 let b = l.idx(i, jj, 0);
                 let s: Vec<String> = (0..NV)
@@ -622,7 +619,7 @@ impl Stepper {
         }
         self.update_weights();
         let error = self.wrms(&self.delta);
-        if std::env::var_os("DILATANT_DEBUG_ERROR").is_some() {
+        if crate::debug::switches().error {
             let (field, i, j, ratio) = self.worst_update(true);
             eprintln!(
                 "t {:.4} h {h:.3e} err {error:.3e} worst {field} ({i},{j}) ratio {ratio:.3e}",
@@ -694,7 +691,7 @@ impl Stepper {
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
                 }
                 Attempt::NewtonFailed(reason) => {
-                    if std::env::var_os("DILATANT_DEBUG_FAIL").is_some() {
+                    if crate::debug::switches().fail {
                         eprintln!("REJECT t={:.4} h={h:.3e}: {reason}", self.t);
                     }
                     self.stats.rejected_newton += 1;
