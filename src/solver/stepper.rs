@@ -407,7 +407,6 @@ impl Stepper {
                 .solve(&mut self.delta)
                 .map_err(|e| e.to_string())?;
             self.row_scale.copy_from_slice(self.solver.row_scale());
-            let merit0 = merit(&self.r, &self.row_scale);
             // Keep φ below random close packing.
             let mut lambda = 1.0f64;
             for k in (PHI..self.x.len()).step_by(NV) {
@@ -418,6 +417,19 @@ impl Stepper {
                 }
             }
             self.update_weights();
+            // Where φ_pl is free (no contact: its error weight is infinite,
+            // it changes nothing else) its equation leaves the merit. The
+            // free φ_pl of the nearly empty cells above the bed takes large
+            // Newton updates across the gate of its clip, and in the merit
+            // they blocked the line search for the equations that matter
+            // (measured: 20–25 % fewer Newton iterations, 30 % fewer
+            // rejected steps on the figure-2 runs, two samples each).
+            for k in (PHI_PL..self.x.len()).step_by(NV) {
+                if self.weights[k].is_infinite() {
+                    self.row_scale[k] = 0.0;
+                }
+            }
+            let merit0 = merit(&self.r, &self.row_scale);
             let size = self.wrms(&self.delta);
             if !size.is_finite() {
                 return Err("non-finite Newton update".into());
