@@ -18,7 +18,11 @@
 //! `cargo run --release --example steady_reference` tabulates them.
 //!
 //! All eight combinations (both closure sets, both rheology presets, 25°
-//! and 28°) run in the default tests, one test each.
+//! and 28°) and the Chèvremont rheology at 24° run in the default tests,
+//! one test each. Against the bare closed form, both presets with both
+//! closure sets are within 1 % on two slopes (present: 25°, 28°;
+//! Chèvremont: 24°, 25°); the Chèvremont 28° flows are not, for the
+//! reasons above, and match the column reference.
 
 use dilatant::case::Case;
 use dilatant::simulation::{Observer, Simulation};
@@ -99,14 +103,16 @@ fn steady_flow_matches_the_closed_form_paper_closures() {
 }
 
 /// One test per remaining combination (they run in parallel and can be
-/// named one at a time). Measured on 0.1.2 (250 cells, against the column
-/// reference): sedfoam/present/28° +0.37 %, sedfoam/Chèvremont/25° +0.32 %,
-/// sedfoam/Chèvremont/28° +0.26 % (the clip binds on 45 % of the load;
-/// -2.65 % from the closed form), paper/present/28° +0.36 %,
-/// paper/Chèvremont/25° +0.09 %, paper/Chèvremont/28° +0.20 % (+0.05 % on
+/// named one at a time). Measured on 0.1.4 (250 cells, against the column
+/// reference): sedfoam/present/28° +0.36 %, sedfoam/Chèvremont/25° +0.32 %,
+/// sedfoam/Chèvremont/28° +0.25 % (the clip binds on 45 % of the load;
+/// -2.66 % from the closed form), paper/present/28° +0.36 %,
+/// paper/Chèvremont/25° +0.29 %, paper/Chèvremont/28° +0.20 % (+0.05 % on
 /// 500 cells, +0.65 % on 125: the discrete flow converges to the
-/// reference). All eight take ~1 min on two threads. The paper closures
-/// approach their steady state algebraically, not exponentially: with
+/// reference); sedfoam/Chèvremont/24° +0.41 % (-0.33 % from the closed
+/// form), paper/Chèvremont/24° +0.37 % (-0.53 %). All take ~1 min on two
+/// threads. The paper closures approach their steady state algebraically,
+/// not exponentially: with
 /// (2.15) p_∞(φ_∞) = P exactly, the contact pressure must vanish, and
 /// p_c ∝ (φ - φ_pl)³ restores ever more weakly; their Chèvremont flows
 /// run 3000 s.
@@ -137,3 +143,13 @@ combination!(
 combination!(paper_present_28, "paper", "montella2021", 28.0, 1500.0);
 combination!(paper_chevremont_25, "paper", "chevremont2019", 25.0, 3000.0);
 combination!(paper_chevremont_28, "paper", "chevremont2019", 28.0, 3000.0);
+// A third slope for the Chèvremont rheology, where the bare closed form is
+// also within 1 % (no clip binds and the wall stress is < 1 %).
+combination!(
+    sedfoam_chevremont_24,
+    "sedfoam",
+    "chevremont2019",
+    24.0,
+    1500.0
+);
+combination!(paper_chevremont_24, "paper", "chevremont2019", 24.0, 3000.0);
