@@ -43,12 +43,9 @@ pub fn steady_state(
     grain_volume: f64,
 ) -> Option<SteadyState> {
     let tan = slope_deg.to_radians().tan();
-    let excess = |iv: f64| {
-        let phi = c.rheology.phi_c / (1.0 + iv.sqrt());
-        c.rheology.mu(iv) + fluid_friction(c, phi, iv) - tan
-    };
+    let excess = |iv: f64| c.rheology.mu(iv) + fluid_friction(c, c.rheology.phi_inf(iv), iv) - tan;
     let iv = bisect_log(excess)?;
-    let phi = c.rheology.phi_c / (1.0 + iv.sqrt());
+    let phi = c.rheology.phi_inf(iv);
     let cos = slope_deg.to_radians().cos();
     let m = &c.material;
     let u_surf =
@@ -151,15 +148,15 @@ fn integrate(
 fn local_state(c: &Closures, tan: f64, wall_stress: f64, p: f64) -> Option<(f64, f64, bool)> {
     let eta = c.material.eta_f();
     let d = &c.dilatancy;
-    let phi_of = |iv: f64| c.rheology.phi_c / (1.0 + iv.sqrt());
     let ratio = if p > 0.0 { tan - wall_stress / p } else { tan };
     // Unsheared (a plug under the wall stress) where the ratio is below
     // yield: I_v = 0, φ = φc.
-    let Some(iv0) = bisect_log(|iv| c.rheology.mu(iv) + fluid_friction(c, phi_of(iv), iv) - ratio)
+    let Some(iv0) =
+        bisect_log(|iv| c.rheology.mu(iv) + fluid_friction(c, c.rheology.phi_inf(iv), iv) - ratio)
     else {
         return Some((c.rheology.phi_c, 0.0, false));
     };
-    let phi_inf = phi_of(iv0);
+    let phi_inf = c.rheology.phi_inf(iv0);
     if p <= 0.0 {
         return Some((phi_inf, iv0, false));
     }
@@ -195,7 +192,7 @@ fn local_state(c: &Closures, tan: f64, wall_stress: f64, p: f64) -> Option<(f64,
     } else {
         (1e-9, phi_inf)
     };
-    for _ in 0..100 {
+    while hi - lo > 1e-15 {
         let mid = 0.5 * (lo + hi);
         if excess(mid)? < 0.0 {
             lo = mid;

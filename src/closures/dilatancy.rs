@@ -73,7 +73,7 @@ impl Dilatancy {
     /// φ_∞ and δ for a given φ, ‖D‖ and P.
     pub fn delta(&self, rheology: &Rheology, eta_f: f64, phi: f64, strain: f64, p: f64) -> Delta {
         let iv = eta_f * strain / p.max(self.phi_inf_p_floor);
-        let phi_inf = rheology.phi_c / (1.0 + iv.sqrt());
+        let phi_inf = rheology.phi_inf(iv);
         let raw = self.k1 * (phi - phi_inf);
         let value = raw.clamp(-self.delta_clip, self.delta_clip);
         Delta {

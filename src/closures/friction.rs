@@ -45,6 +45,11 @@ impl Rheology {
         self.mu_s + self.delta_mu * iv / (self.i0 + iv)
     }
 
+    /// Critical (steady-shear) packing φ_∞(I_v) = φc / (1 + √I_v), eq. (2.14).
+    pub fn phi_inf(&self, iv: f64) -> f64 {
+        self.phi_c / (1.0 + iv.sqrt())
+    }
+
     /// dμ/dI_v.
     pub fn dmu_div(&self, iv: f64) -> f64 {
         let s = self.i0 + iv;

@@ -82,7 +82,7 @@ mod tests {
         let mut c = Closures::montella2021();
         c.shear_pressure = crate::closures::Form::Paper;
         let iv: f64 = 1e-3;
-        let phi = c.rheology.phi_c / (1.0 + iv.sqrt());
+        let phi = c.rheology.phi_inf(iv);
         let strain = 0.2;
         let p = c.p_inf(phi, strain).value;
         close(c.viscous_number(strain, p), iv, 1e-12, "I_v");
