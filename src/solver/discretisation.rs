@@ -75,6 +75,11 @@ pub struct Discretisation {
     pub upwind_width: f64,
     /// Set during a residual-only assembly ([`Sink::JACOBIAN`] false).
     values_only: std::cell::Cell<bool>,
+    /// The grid is one periodic column: x has a single cell that is its own
+    /// neighbour, so every x-difference is identically zero and the terms
+    /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
+    /// on y-faces, x-advection) cancel exactly. They are skipped.
+    flat_x: bool,
 }
 
 /// Cell-centred quantities shared by several equations.
@@ -184,6 +189,7 @@ impl Discretisation {
             ghost_pressure: GHOST_PRESSURE_FACTOR * closures.p_min,
             upwind_width: UPWIND_WIDTH,
             values_only: std::cell::Cell::new(false),
+            flat_x: grid.is_column(),
             grid,
             layout,
             closures,
@@ -371,7 +377,13 @@ impl Discretisation {
         let (yl, yh) = self.grid.y.neighbours(g);
         let (wyl, wyh) = self.grid.y.interp_weights(g);
         let mut out = Lin::cst(0.0);
-        for (ci, wx) in [(xl, wxl), (xh, wxh)] {
+        // In a flat x both x-neighbours are the one cell.
+        let xs = if self.flat_x {
+            [(xl, 1.0), (None, 0.0)]
+        } else {
+            [(xl, wxl), (xh, wxh)]
+        };
+        for (ci, wx) in xs {
             for (cj, wy) in [(yl, wyl), (yh, wyh)] {
                 if let (Some(i), Some(j)) = (ci, cj) {
                     let w = wx * wy;
@@ -394,10 +406,14 @@ impl Discretisation {
                 for ph in 0..2 {
                     let dx = self.grid.x.width(i);
                     let dy = self.grid.y.width(j);
-                    q.dxx[ph] = Lin::comb(&[
-                        (1.0 / dx, &self.u(x, i + 1, j, ph)),
-                        (-1.0 / dx, &self.u(x, i, j, ph)),
-                    ]);
+                    q.dxx[ph] = if self.flat_x {
+                        Lin::cst(0.0)
+                    } else {
+                        Lin::comb(&[
+                            (1.0 / dx, &self.u(x, i + 1, j, ph)),
+                            (-1.0 / dx, &self.u(x, i, j, ph)),
+                        ])
+                    };
                     q.dyy[ph] = Lin::comb(&[
                         (1.0 / dy, &self.v(x, i, j + 1, ph)),
                         (-1.0 / dy, &self.v(x, i, j, ph)),
@@ -441,9 +457,11 @@ impl Discretisation {
             let below = yl.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
             let above = yh.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
             dudy[ph] = Lin::comb(&[(1.0 / hy, &above), (-1.0 / hy, &below)]);
-            let left = xl.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
-            let right = xh.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
-            dvdx[ph] = Lin::comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
+            if !self.flat_x {
+                let left = xl.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
+                let right = xh.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
+                dvdx[ph] = Lin::comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
+            }
         }
         let dxy_s: Lin<4> = Lin::comb(&[(0.5, &dudy[0]), (0.5, &dvdx[0])]);
         let dxy_f: Lin<4> = Lin::comb(&[(0.5, &dudy[1]), (0.5, &dvdx[1])]);
@@ -474,11 +492,17 @@ impl Discretisation {
             self.corner_index(i, j + 1),
             self.corner_index(ip, j + 1),
         ];
+        // In a flat x the left and right corners are the same ones.
+        let (cs, w) = if self.flat_x {
+            (&[cs[0], cs[2]][..], 0.25)
+        } else {
+            (&cs[..], 0.125)
+        };
         let mut dxy = [Lin::<16>::cst(0.0); 2];
-        for &c in &cs {
+        for &c in cs {
             let q = &ws.corners[c];
             for ph in 0..2 {
-                dxy[ph].add(0.125, &q.dudy[ph]).add(0.125, &q.dvdx[ph]);
+                dxy[ph].add(w, &q.dudy[ph]).add(w, &q.dvdx[ph]);
             }
         }
         let ci = self.cell_index(i, j);
@@ -570,9 +594,15 @@ impl Discretisation {
             Dir::X => {
                 // v on the y-faces j, j+1 of the cells left and right of the x-face.
                 let j = face.lo.1;
-                for c in [face.lo.0, face.hi.0] {
+                // In a flat x the cells left and right are the one cell.
+                let (cs, w) = if self.flat_x {
+                    (&[face.lo.0][..], 0.5)
+                } else {
+                    (&[face.lo.0, face.hi.0][..], 0.25)
+                };
+                for &c in cs {
                     for g in [j, j + 1] {
-                        out.add(0.25, &self.v(x, c, g, phase));
+                        out.add(w, &self.v(x, c, g, phase));
                     }
                 }
             }
@@ -679,45 +709,58 @@ impl Discretisation {
                 ),
             };
             let dt: Lin<4> = Lin::comb(&[(0.5, &dt_lo), (0.5, &dt_hi)]);
-            let tangential = self.tangential_velocity(x, face, phase);
-            accel.add(1.0, &Lin::<8>::mul(u, &dn));
-            accel.add(1.0, &Lin::<8>::mul(&tangential, &dt));
+            // In a flat x, an x-face's cells are one cell (its normal
+            // stresses cancel, ∂u/∂x = 0) and a y-face's corners are one
+            // corner (its shear stresses cancel, ∂v/∂x = 0).
+            let flat_normal = self.flat_x && face.dir == Dir::X;
+            let flat_tangential = self.flat_x && face.dir == Dir::Y;
+            if !flat_normal {
+                accel.add(1.0, &Lin::<8>::mul(u, &dn));
+            }
+            if !flat_tangential {
+                let tangential = self.tangential_velocity(x, face, phase);
+                accel.add(1.0, &Lin::<8>::mul(&tangential, &dt));
+            }
             emit_product(r, sink, row, rho, &fraction, &accel);
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
             emit_product(r, sink, row, 1.0, &fraction, &dp);
             // Stress divergence: τ = 2 visc dev(D) at cells, 2 visc D_xy at corners.
-            emit_product(
-                r,
-                sink,
-                row,
-                -2.0 / face.h,
-                &hi.visc[phase],
-                &hi.dev[phase][n_axis],
-            );
-            emit_product(
-                r,
-                sink,
-                row,
-                2.0 / face.h,
-                &lo.visc[phase],
-                &lo.dev[phase][n_axis],
-            );
-            emit_product(
-                r,
-                sink,
-                row,
-                -2.0 / face.t_width,
-                &q_hi.visc[phase],
-                &q_hi.dxy[phase],
-            );
-            emit_product(
-                r,
-                sink,
-                row,
-                2.0 / face.t_width,
-                &q_lo.visc[phase],
-                &q_lo.dxy[phase],
-            );
+            if !flat_normal {
+                emit_product(
+                    r,
+                    sink,
+                    row,
+                    -2.0 / face.h,
+                    &hi.visc[phase],
+                    &hi.dev[phase][n_axis],
+                );
+                emit_product(
+                    r,
+                    sink,
+                    row,
+                    2.0 / face.h,
+                    &lo.visc[phase],
+                    &lo.dev[phase][n_axis],
+                );
+            }
+            if !flat_tangential {
+                emit_product(
+                    r,
+                    sink,
+                    row,
+                    -2.0 / face.t_width,
+                    &q_hi.visc[phase],
+                    &q_hi.dxy[phase],
+                );
+                emit_product(
+                    r,
+                    sink,
+                    row,
+                    2.0 / face.t_width,
+                    &q_lo.visc[phase],
+                    &q_lo.dxy[phase],
+                );
+            }
             let drag_sign = if phase == 0 { -1.0 } else { 1.0 };
             emit_product(r, sink, row, drag_sign, &beta, &slip_n);
             if phase == 0 {
@@ -786,7 +829,13 @@ impl Discretisation {
     fn advection(&self, x: &[f64], c: (usize, usize)) -> [Lin<32>; 2] {
         let (i, j) = c;
         let mut out = [Lin::cst(0.0), Lin::cst(0.0)];
-        for dir in [Dir::X, Dir::Y] {
+        // In a flat x, q has no x-gradient.
+        let dirs = if self.flat_x {
+            &[Dir::Y][..]
+        } else {
+            &[Dir::X, Dir::Y][..]
+        };
+        for &dir in dirs {
             let (u_lo, u_hi, h_lo, h_hi) = match dir {
                 Dir::X => (
                     self.u(x, i, j, 0),
@@ -849,7 +898,10 @@ impl Discretisation {
                 }
                 let face = self.x_face(f, j);
                 self.momentum(x, bdf, ws, &face, r, sink);
-                self.face_fluxes(x, &face, self.grid.y.width(j), r, sink);
+                // In a flat x the flux leaves and enters the same cell.
+                if !self.flat_x {
+                    self.face_fluxes(x, &face, self.grid.y.width(j), r, sink);
+                }
             }
         }
         for g in 1..ny {
