@@ -2,7 +2,7 @@
 //! of the 250-cell column. `cargo run --release --example microbench`.
 
 use dilatant::closures::Closures;
-use dilatant::linalg::{BlockTridiag, LinearSolver};
+use dilatant::linalg::{BlockBanded, LinearSolver};
 use dilatant::mesh::Grid;
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
@@ -20,7 +20,7 @@ fn main() {
     };
     let mut ws = Workspace::new(&grid);
     let mut r = vec![0.0; d.len()];
-    let mut lin = LinearSolver::Column(Box::new(BlockTridiag::new(250)));
+    let mut lin = LinearSolver::Column(Box::new(BlockBanded::new(250)));
     let n = 2000;
     let t = std::time::Instant::now();
     for _ in 0..n {

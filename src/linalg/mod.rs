@@ -3,15 +3,15 @@
 //! The physics is assembled once, on the 2-D staggered grid; only the linear
 //! solver is specialised. A single periodic column gives a block-tridiagonal
 //! Jacobian (blocks of the unknowns of one row of cells) solved in O(n) by
-//! [`BlockTridiag`]; any other grid goes to a general sparse LU
+//! [`BlockBanded`]; any other grid goes to a general sparse LU
 //! ([`SparseLu`], faer). Both equilibrate rows and columns first: the
 //! Jacobian mixes drag (~1e9), frictional viscosity (~1e11) and unit-size
 //! constraint rows.
 
-pub mod block_tridiag;
+pub mod block_banded;
 pub mod sparse;
 
-pub use block_tridiag::BlockTridiag;
+pub use block_banded::BlockBanded;
 pub use sparse::SparseLu;
 
 use crate::solver::layout::NV;
@@ -28,7 +28,7 @@ pub enum LinearError {
 
 /// The solver chosen for a grid.
 pub enum LinearSolver {
-    Column(Box<BlockTridiag<NV>>),
+    Column(Box<BlockBanded<NV>>),
     Sparse(SparseLu),
 }
 

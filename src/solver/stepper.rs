@@ -14,7 +14,7 @@
 use super::discretisation::{Bdf, Discretisation, Workspace};
 use super::layout::{NV, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
-use crate::linalg::{BlockTridiag, LinearError, LinearSolver, SparseLu};
+use crate::linalg::{BlockBanded, LinearError, LinearSolver, SparseLu};
 
 /// Accuracy and robustness settings of the integrator.
 #[derive(Clone, Debug, PartialEq)]
@@ -206,7 +206,7 @@ impl Stepper {
         let n = disc.len();
         assert_eq!(x.len(), n);
         let solver = if disc.grid.is_column() {
-            LinearSolver::Column(Box::new(BlockTridiag::new(disc.grid.ny())))
+            LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
         } else {
             LinearSolver::Sparse(SparseLu::new(n))
         };

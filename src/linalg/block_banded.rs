@@ -1,22 +1,25 @@
-//! Block-tridiagonal solver for the single-column (1-D) grid.
+//! Block-banded solver for the single-column (1-D) grid.
 //!
-//! Unknowns are ordered by row of cells; each row holds `M` unknowns, so the
-//! Jacobian is block tridiagonal with M×M blocks (L_j, D_j, U_j). After row
-//! and column equilibration the block Thomas algorithm runs
-//!   D'_0 = D_0,  D'_j = D_j - L_j D'_{j-1}^{-1} U_{j-1},
+//! Unknowns are ordered by row of cells; each row holds `M` unknowns. The
+//! Jacobian of a column is block tridiagonal (L_j, D_j, U_j) plus a few
+//! columns of the blocks two rows away (L2_j, U2_j): the weight rule reaches
+//! the cell two above a face, and the corner strain rates the face two
+//! below (docs/NUMERICS.md §4). After row and column equilibration, block
+//! Gaussian elimination without fill beyond that band runs row by row:
+//!   L'_j = L_j - L2_j X_{j-2},
+//!   D'_j = D_j - L2_j Z_{j-2} - L'_j X_{j-1},
+//!   U'_j = U_j - L'_j Z_{j-1},
+//!   X_j = D'_j⁻¹ U'_j,  Z_j = D'_j⁻¹ U2_j,
 //! with D'_j inverted explicitly (Gauss–Jordan, partial pivoting), then
-//! back-substitution: O(n M³). Blocks are stored by columns
-//! (`block[c][r]` is entry (r, c)), so that every kernel (block products,
-//! block times vector, the inverse's eliminations) runs over contiguous
-//! columns of M values and vectorises; the preconditioner is three dense
-//! block-vector products per row.
-//! A few couplings of the discretisation reach two rows (the weight rule and
-//! the normal stresses, docs/NUMERICS.md §6); those entries are kept aside,
-//! and the full system is solved by GMRES on the equilibrated matrix with
-//! the factored block-tridiagonal part T as right preconditioner, so the
-//! Newton direction is exact. As T is factored exactly, the preconditioned
-//! operator is (T + E) T⁻¹ = I + E T⁻¹: an iteration costs one application
-//! of T⁻¹ and a product with the few extra entries E, not a band product.
+//! back-substitution x_j = y_j - X_j x_{j+1} - Z_j x_{j+2}: O(n M³), and
+//! the outer blocks cost only their non-zero columns (tracked as masks).
+//! Blocks are stored by columns (`block[c][r]` is entry (r, c)), so that
+//! every kernel runs over contiguous columns of M values and vectorises.
+//! Entries still farther from the diagonal (none in a column of the
+//! present discretisation) are kept aside, and the full system is then
+//! solved by GMRES with the factored band T as right preconditioner:
+//! (T + E) T⁻¹ = I + E T⁻¹, so an iteration costs one application of T⁻¹
+//! and a product with the few extra entries E.
 //! Blocks have a compile-time size so that the inner loops unroll.
 
 use super::LinearError;
@@ -25,15 +28,23 @@ use crate::solver::lin::Sink;
 /// An M×M block stored by columns: `b[c][r]` is entry (r, c).
 type Block<const M: usize> = [[f64; M]; M];
 
-pub struct BlockTridiag<const M: usize> {
+pub struct BlockBanded<const M: usize> {
     n: usize,
+    /// Blocks coupling row j to rows j-2 (`lower2`), j-1, j, j+1, j+2 (`upper2`).
+    lower2: Vec<Block<M>>,
     lower: Vec<Block<M>>,
     diag: Vec<Block<M>>,
     upper: Vec<Block<M>>,
-    /// Entries outside the band: (row, col, value).
+    upper2: Vec<Block<M>>,
+    /// Bit c set: column c of `lower2[j]` / `upper2[j]` may be non-zero.
+    lower2_cols: Vec<u32>,
+    upper2_cols: Vec<u32>,
+    /// Entries beyond two block rows: (row, col, value).
     extra: Vec<(usize, usize, f64)>,
-    /// X_j = D'_j⁻¹ U_j of the factorisation (`diag` then holds D'_j⁻¹).
+    /// X_j = D'_j⁻¹ U'_j and Z_j = D'_j⁻¹ U2_j of the factorisation
+    /// (`diag` then holds D'_j⁻¹, `lower` the reduced L'_j).
     x: Vec<Block<M>>,
+    z: Vec<Block<M>>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     gmres: Gmres,
@@ -153,16 +164,62 @@ fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
     Some(inv)
 }
 
-impl<const M: usize> BlockTridiag<M> {
+/// Iterates over the set bits of a column mask.
+#[inline(always)]
+fn columns(mask: u32) -> impl Iterator<Item = usize> {
+    let mut m = mask;
+    std::iter::from_fn(move || {
+        (m != 0).then(|| {
+            let c = m.trailing_zeros() as usize;
+            m &= m - 1;
+            c
+        })
+    })
+}
+
+/// C -= A B over the columns k of B in `b_cols` and the columns i of A in
+/// `a_cols` (every other column of B, respectively of A, is zero).
+#[inline(always)]
+fn mat_mul_sub_sparse<const M: usize>(
+    a: &Block<M>,
+    a_cols: u32,
+    b: &Block<M>,
+    b_cols: u32,
+    c: &mut Block<M>,
+) {
+    debug_assert!(a_cols <= all::<M>() && b_cols <= all::<M>());
+    for k in columns(b_cols) {
+        for i in columns(a_cols) {
+            let bik = b[k][i];
+            for r in 0..M {
+                c[k][r] -= a[i][r] * bik;
+            }
+        }
+    }
+}
+
+/// The mask of all M columns.
+const fn all<const M: usize>() -> u32 {
+    if M >= 32 { u32::MAX } else { (1u32 << M) - 1 }
+}
+
+impl<const M: usize> BlockBanded<M> {
     /// `n` block rows of `M` unknowns.
     pub fn new(n: usize) -> Self {
-        BlockTridiag {
+        assert!(M <= 32, "column masks hold 32 columns");
+        let blocks = || vec![[[0.0; M]; M]; n];
+        BlockBanded {
             n,
-            lower: vec![[[0.0; M]; M]; n],
-            diag: vec![[[0.0; M]; M]; n],
-            upper: vec![[[0.0; M]; M]; n],
+            lower2: blocks(),
+            lower: blocks(),
+            diag: blocks(),
+            upper: blocks(),
+            upper2: blocks(),
+            lower2_cols: vec![0; n],
+            upper2_cols: vec![0; n],
             extra: Vec::new(),
-            x: vec![[[0.0; M]; M]; n],
+            x: blocks(),
+            z: blocks(),
             row_scale: vec![0.0; n * M],
             col_scale: vec![0.0; n * M],
             gmres: Gmres {
@@ -184,6 +241,17 @@ impl<const M: usize> BlockTridiag<M> {
         {
             *b = [[0.0; M]; M];
         }
+        for (blocks, masks) in [
+            (&mut self.lower2, &mut self.lower2_cols),
+            (&mut self.upper2, &mut self.upper2_cols),
+        ] {
+            for (b, m) in blocks.iter_mut().zip(masks.iter_mut()) {
+                for c in columns(*m) {
+                    b[c] = [0.0; M];
+                }
+                *m = 0;
+            }
+        }
         self.extra.clear();
     }
 
@@ -192,14 +260,41 @@ impl<const M: usize> BlockTridiag<M> {
         &self.row_scale
     }
 
-    /// Number of assembled entries outside the band.
+    /// Number of assembled entries beyond two block rows.
     pub fn extra_entries(&self) -> usize {
         self.extra.len()
     }
 
+    /// Number of non-zero columns in the blocks two rows off the diagonal.
+    pub fn outer_columns(&self) -> usize {
+        let count = |m: &[u32]| m.iter().map(|c| c.count_ones() as usize).sum::<usize>();
+        count(&self.lower2_cols) + count(&self.upper2_cols)
+    }
+
     /// y = J x with the matrix as assembled (call before `solve`).
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
-        band_multiply(self.n, &self.lower, &self.diag, &self.upper, x, y);
+        let part = |j: usize| -> [f64; M] {
+            let mut v = [0.0; M];
+            v.copy_from_slice(&x[j * M..(j + 1) * M]);
+            v
+        };
+        for j in 0..self.n {
+            let mut s = [0.0; M];
+            mat_vec_add(&self.diag[j], &part(j), &mut s);
+            if j > 0 {
+                mat_vec_add(&self.lower[j], &part(j - 1), &mut s);
+            }
+            if j > 1 {
+                mat_vec_add(&self.lower2[j], &part(j - 2), &mut s);
+            }
+            if j + 1 < self.n {
+                mat_vec_add(&self.upper[j], &part(j + 1), &mut s);
+            }
+            if j + 2 < self.n {
+                mat_vec_add(&self.upper2[j], &part(j + 2), &mut s);
+            }
+            y[j * M..(j + 1) * M].copy_from_slice(&s);
+        }
         for &(r, c, v) in &self.extra {
             y[r] += v * x[c];
         }
@@ -217,6 +312,16 @@ impl<const M: usize> BlockTridiag<M> {
                         .max(self.upper[j][c][r].abs());
                 }
             }
+            for c in columns(self.lower2_cols[j]) {
+                for r in 0..M {
+                    big[r] = big[r].max(self.lower2[j][c][r].abs());
+                }
+            }
+            for c in columns(self.upper2_cols[j]) {
+                for r in 0..M {
+                    big[r] = big[r].max(self.upper2[j][c][r].abs());
+                }
+            }
             if big.contains(&0.0) {
                 return Err(LinearError::SingularBlock { block: j });
             }
@@ -232,8 +337,20 @@ impl<const M: usize> BlockTridiag<M> {
                     self.upper[j][c][r] *= s[r];
                 }
             }
+            for c in columns(self.lower2_cols[j]) {
+                for r in 0..M {
+                    self.lower2[j][c][r] *= s[r];
+                }
+            }
+            for c in columns(self.upper2_cols[j]) {
+                for r in 0..M {
+                    self.upper2[j][c][r] *= s[r];
+                }
+            }
         }
         for j in 0..n {
+            let below2 = (j + 2 < n && self.lower2_cols[j + 2] != 0).then_some(j + 2);
+            let above2 = (j >= 2 && self.upper2_cols[j - 2] != 0).then_some(j - 2);
             for c in 0..M {
                 let mut big = 0.0f64;
                 for r in 0..M {
@@ -243,6 +360,12 @@ impl<const M: usize> BlockTridiag<M> {
                     }
                     if j > 0 {
                         big = big.max(self.upper[j - 1][c][r].abs());
+                    }
+                    if let Some(k) = below2 {
+                        big = big.max(self.lower2[k][c][r].abs());
+                    }
+                    if let Some(k) = above2 {
+                        big = big.max(self.upper2[k][c][r].abs());
                     }
                 }
                 let s = if big > 0.0 { 1.0 / big } else { 1.0 };
@@ -260,6 +383,16 @@ impl<const M: usize> BlockTridiag<M> {
                         self.upper[j - 1][c][r] *= s;
                     }
                 }
+                if let Some(k) = below2 {
+                    for r in 0..M {
+                        self.lower2[k][c][r] *= s;
+                    }
+                }
+                if let Some(k) = above2 {
+                    for r in 0..M {
+                        self.upper2[k][c][r] *= s;
+                    }
+                }
             }
         }
         for e in self.extra.iter_mut() {
@@ -268,46 +401,82 @@ impl<const M: usize> BlockTridiag<M> {
         Ok(())
     }
 
-    /// Factors the equilibrated block-tridiagonal part in place:
-    /// D'_j = D_j - L_j X_{j-1}, `diag[j]` ← D'_j⁻¹, X_j = D'_j⁻¹ U_j.
+    /// Factors the equilibrated band in place, row by row: eliminate
+    /// L2_j with the normalised row j-2 ([I, X, Z]), then the reduced L'_j
+    /// with row j-1, invert the reduced diagonal D'_j, and normalise:
+    /// `diag[j]` ← D'_j⁻¹, X_j = D'_j⁻¹ U'_j, Z_j = D'_j⁻¹ U2_j.
     fn factor(&mut self) -> Result<(), LinearError> {
         let n = self.n;
         for j in 0..n {
+            if j > 1 && self.lower2_cols[j] != 0 {
+                let (l2, cols) = (self.lower2[j], self.lower2_cols[j]);
+                let (xp, zp) = (self.x[j - 2], self.z[j - 2]);
+                mat_mul_sub_sparse(&l2, cols, &xp, all::<M>(), &mut self.lower[j]);
+                mat_mul_sub_sparse(&l2, cols, &zp, self.upper2_cols[j - 2], &mut self.diag[j]);
+            }
             if j > 0 {
-                let (l, xp) = (self.lower[j], self.x[j - 1]);
+                let (l, xp, zp) = (self.lower[j], self.x[j - 1], self.z[j - 1]);
                 mat_mul_sub(&l, &xp, &mut self.diag[j]);
+                if j + 1 < n {
+                    mat_mul_sub_sparse(
+                        &l,
+                        all::<M>(),
+                        &zp,
+                        self.upper2_cols[j - 1],
+                        &mut self.upper[j],
+                    );
+                }
             }
             self.diag[j] = invert(&self.diag[j]).ok_or(LinearError::SingularBlock { block: j })?;
             if j + 1 < n {
                 self.x[j] = mat_mul(&self.diag[j], &self.upper[j]);
             }
+            for c in columns(self.upper2_cols[j]) {
+                let mut col = [0.0; M];
+                mat_vec_add(&self.diag[j], &self.upper2[j][c], &mut col);
+                self.z[j][c] = col;
+            }
         }
         Ok(())
     }
 
-    /// Applies the factored preconditioner: b ← T⁻¹ b.
+    /// Applies the factored band: b ← T⁻¹ b.
     fn precondition(&self, b: &mut [f64]) {
         let n = self.n;
-        let mut z_prev = [0.0; M];
+        let part = |b: &[f64], j: usize| -> [f64; M] {
+            let mut v = [0.0; M];
+            v.copy_from_slice(&b[j * M..(j + 1) * M]);
+            v
+        };
         for j in 0..n {
-            let mut z = [0.0; M];
-            z.copy_from_slice(&b[j * M..(j + 1) * M]);
+            let mut z = part(b, j);
+            if j > 1 {
+                let y2 = part(b, j - 2);
+                for c in columns(self.lower2_cols[j]) {
+                    for r in 0..M {
+                        z[r] -= self.lower2[j][c][r] * y2[c];
+                    }
+                }
+            }
             if j > 0 {
-                mat_vec_sub(&self.lower[j], &z_prev, &mut z);
+                mat_vec_sub(&self.lower[j], &part(b, j - 1), &mut z);
             }
             let mut y = [0.0; M];
             mat_vec_add(&self.diag[j], &z, &mut y);
             b[j * M..(j + 1) * M].copy_from_slice(&y);
-            z_prev = y;
         }
         for j in (0..n.saturating_sub(1)).rev() {
-            let (head, tail) = b.split_at_mut((j + 1) * M);
-            let mut next = [0.0; M];
-            next.copy_from_slice(&tail[..M]);
-            let mut z = [0.0; M];
-            z.copy_from_slice(&head[j * M..]);
-            mat_vec_sub(&self.x[j], &next, &mut z);
-            head[j * M..].copy_from_slice(&z);
+            let mut z = part(b, j);
+            mat_vec_sub(&self.x[j], &part(b, j + 1), &mut z);
+            if j + 2 < n {
+                let x2 = part(b, j + 2);
+                for c in columns(self.upper2_cols[j]) {
+                    for r in 0..M {
+                        z[r] -= self.z[j][c][r] * x2[c];
+                    }
+                }
+            }
+            b[j * M..(j + 1) * M].copy_from_slice(&z);
         }
     }
 
@@ -448,7 +617,7 @@ impl<const M: usize> BlockTridiag<M> {
     }
 }
 
-impl<const M: usize> Sink for BlockTridiag<M> {
+impl<const M: usize> Sink for BlockBanded<M> {
     #[inline]
     fn add(&mut self, row: usize, col: u32, value: f64) {
         let col = col as usize;
@@ -460,6 +629,12 @@ impl<const M: usize> Sink for BlockTridiag<M> {
             self.lower[br][c][r] += value;
         } else if bc == br + 1 {
             self.upper[br][c][r] += value;
+        } else if bc + 2 == br {
+            self.lower2[br][c][r] += value;
+            self.lower2_cols[br] |= 1 << c;
+        } else if bc == br + 2 {
+            self.upper2[br][c][r] += value;
+            self.upper2_cols[br] |= 1 << c;
         } else {
             self.extra.push((row, col, value));
         }
@@ -489,32 +664,6 @@ fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
-fn band_multiply<const M: usize>(
-    n: usize,
-    lower: &[Block<M>],
-    diag: &[Block<M>],
-    upper: &[Block<M>],
-    x: &[f64],
-    y: &mut [f64],
-) {
-    let part = |j: usize| -> [f64; M] {
-        let mut v = [0.0; M];
-        v.copy_from_slice(&x[j * M..(j + 1) * M]);
-        v
-    };
-    for j in 0..n {
-        let mut s = [0.0; M];
-        mat_vec_add(&diag[j], &part(j), &mut s);
-        if j > 0 {
-            mat_vec_add(&lower[j], &part(j - 1), &mut s);
-        }
-        if j + 1 < n {
-            mat_vec_add(&upper[j], &part(j + 1), &mut s);
-        }
-        y[j * M..(j + 1) * M].copy_from_slice(&s);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -525,7 +674,7 @@ mod tests {
     fn solves_badly_scaled_saddle_like_system() {
         const M: usize = 4;
         let n = 40;
-        let mut a = BlockTridiag::<M>::new(n);
+        let mut a = BlockBanded::<M>::new(n);
         let mut seed = 12345u64;
         let mut rnd = || {
             seed = seed
@@ -565,37 +714,52 @@ mod tests {
         assert!(err < 1e-9, "max error {err:e}");
     }
 
-    #[test]
-    fn out_of_band_entries_are_solved_exactly() {
+    /// A system with couplings two block rows away (exactly factored) and,
+    /// with `far`, three rows away (left to GMRES).
+    fn banded_system(far: bool) -> (BlockBanded<3>, Vec<f64>) {
         const M: usize = 3;
         let n = 30;
-        let mut a = BlockTridiag::<M>::new(n);
+        let mut a = BlockBanded::<M>::new(n);
         for k in 0..n * M {
             a.add(k, k as u32, 4.0 + (k % 5) as f64);
             if k + M < n * M {
                 a.add(k, (k + M) as u32, -1.0);
                 a.add(k + M, k as u32, -1.5);
             }
-            // Two-row couplings, outside the band.
-            if k + 2 * M < n * M {
+            // Two-row couplings in one column of the outer blocks.
+            if k + 2 * M < n * M && k % M == 1 {
                 a.add(k, (k + 2 * M) as u32, 0.7);
-                a.add(k + 2 * M, k as u32, -0.4);
+                a.add(k + 2 * M, (k + 1) as u32, -0.4);
+            }
+            if far && k + 3 * M < n * M && k % 7 == 0 {
+                a.add(k, (k + 3 * M) as u32, 0.3);
             }
         }
-        assert!(a.extra_entries() > 0);
         let x: Vec<f64> = (0..n * M).map(|k| 1.0 + (k as f64).cos()).collect();
-        let mut b = vec![0.0; n * M];
-        a.multiply(&x, &mut b);
-        a.solve(&mut b).unwrap();
-        let err = x
-            .iter()
-            .zip(&b)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            err < 1e-10,
-            "max error {err:e}, {} iterations",
-            a.last_iterations
-        );
+        (a, x)
+    }
+
+    #[test]
+    fn two_row_couplings_are_factored_exactly() {
+        for far in [false, true] {
+            let (mut a, x) = banded_system(far);
+            assert!(a.outer_columns() > 0);
+            assert_eq!(a.extra_entries() > 0, far);
+            let mut b = vec![0.0; x.len()];
+            a.multiply(&x, &mut b);
+            a.solve(&mut b).unwrap();
+            let err = x
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                err < 1e-10,
+                "far {far}: max error {err:e}, {} iterations",
+                a.last_iterations
+            );
+            // Without farther couplings the factorisation is the solve.
+            assert_eq!(a.last_iterations == 0, !far);
+        }
     }
 }
