@@ -295,27 +295,31 @@ impl Discretisation {
         }
     }
 
-    /// ‖D‖ from strain components.
+    /// ‖D‖ from strain components, into `out`.
     fn strain_norm<const A: usize, const B: usize, const C: usize>(
         &self,
         dxx: &Lin<A>,
         dyy: &Lin<B>,
         dxy: &Lin<C>,
-    ) -> Lin<24> {
+        out: &mut Lin<24>,
+    ) {
         let n = strain::norm(self.closures.strain_rate, dxx.v, dyy.v, dxy.v);
-        let mut out = Lin::cst(n.value);
-        out.grad(n.d[0], dxx).grad(n.d[1], dyy).grad(n.d[2], dxy);
-        out
+        out.reset(n.value)
+            .grad(n.d[0], dxx)
+            .grad(n.d[1], dyy)
+            .grad(n.d[2], dxy);
     }
 
-    /// Solid viscosity ρs ν^s as a Lin of (‖D‖, P), or the frozen value.
+    /// Solid viscosity ρs ν^s as a Lin of (‖D‖, P), or the frozen value,
+    /// into `out`.
     fn solid_viscosity<const A: usize, const B: usize, const N: usize>(
         &self,
         strain: &Lin<A>,
         p: &Lin<B>,
         frozen: &mut Option<f64>,
         recording: bool,
-    ) -> Lin<N> {
+        out: &mut Lin<N>,
+    ) {
         let c = &self.closures;
         let nu = c.solid_viscosity(strain.v, p.v);
         let rho = c.material.rho_s;
@@ -323,11 +327,12 @@ impl Discretisation {
             *frozen = (p.v <= self.ghost_pressure).then_some(rho * nu.value);
         }
         if let Some(value) = *frozen {
-            return Lin::cst(value);
+            out.reset(value);
+            return;
         }
-        let mut out = Lin::cst(rho * nu.value);
-        out.grad(rho * nu.d_strain, strain).grad(rho * nu.d_p, p);
-        out
+        out.reset(rho * nu.value)
+            .grad(rho * nu.d_strain, strain)
+            .grad(rho * nu.d_p, p);
     }
 
     /// Records, at the reference state `x_ref` (the step's predictor), the
@@ -350,19 +355,19 @@ impl Discretisation {
         ws.frozen_corners.fill(None);
     }
 
-    /// Fluid effective dynamic viscosity as a Lin of (φ, ‖D^s‖, P).
+    /// Fluid effective dynamic viscosity as a Lin of (φ, ‖D^s‖, P), into `out`.
     fn fluid_viscosity<const A: usize, const B: usize, const C: usize, const N: usize>(
         &self,
         phi: &Lin<A>,
         strain: &Lin<B>,
         p: &Lin<C>,
-    ) -> Lin<N> {
+        out: &mut Lin<N>,
+    ) {
         let eta = self.closures.fluid_viscosity(phi.v, strain.v, p.v);
-        let mut out = Lin::cst(eta.value);
-        out.grad(eta.d_phi, phi)
+        out.reset(eta.value)
+            .grad(eta.d_phi, phi)
             .grad(eta.d_strain, strain)
             .grad(eta.d_p, p);
-        out
     }
 
     /// Interpolates a cell quantity to corner (f, g) with the axes' weights.
@@ -472,9 +477,10 @@ impl Discretisation {
         let dyy: Lin<8> = self.corner_interp(f, g, |c| at(c).dyy[0]);
         let p: Lin<16> = self.corner_interp(f, g, |c| at(c).p);
         let phi: Lin<4> = self.corner_interp(f, g, |c| self.cell_var(x, c, PHI));
-        let strain = self.strain_norm(&dxx, &dyy, &dxy_s);
-        out.visc[0] = self.solid_viscosity(&strain, &p, frozen, recording);
-        out.visc[1] = self.fluid_viscosity(&phi, &strain, &p);
+        let mut strain = Lin::cst(0.0);
+        self.strain_norm(&dxx, &dyy, &dxy_s, &mut strain);
+        self.solid_viscosity(&strain, &p, frozen, recording, &mut out.visc[0]);
+        self.fluid_viscosity(&phi, &strain, &p, &mut out.visc[1]);
         out.dxy = [dxy_s, dxy_f];
     }
 
@@ -508,10 +514,11 @@ impl Discretisation {
         let ci = self.cell_index(i, j);
         let recording = ws.recording;
         let q = &mut ws.cells[ci];
-        q.strain = self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0]);
-        q.visc[0] = self.solid_viscosity(&q.strain, &q.p, &mut ws.frozen_cells[ci], recording);
+        self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0], &mut q.strain);
+        let frozen = &mut ws.frozen_cells[ci];
+        self.solid_viscosity(&q.strain, &q.p, frozen, recording, &mut q.visc[0]);
         let phi = self.cell_var(x, (i, j), PHI);
-        q.visc[1] = self.fluid_viscosity(&phi, &q.strain, &q.p);
+        self.fluid_viscosity(&phi, &q.strain, &q.p, &mut q.visc[1]);
         for ph in 0..2 {
             for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
                 q.dev[ph][n] = Lin::comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
@@ -825,10 +832,12 @@ impl Discretisation {
         }
     }
 
-    /// Upwind advection u^s·∇q of φ_pl and p_ss at cell c.
-    fn advection(&self, x: &[f64], c: (usize, usize)) -> [Lin<32>; 2] {
+    /// Upwind advection u^s·∇q of φ_pl and p_ss at cell c, into `out`.
+    fn advection(&self, x: &[f64], c: (usize, usize), out: &mut [Lin<32>; 2]) {
         let (i, j) = c;
-        let mut out = [Lin::cst(0.0), Lin::cst(0.0)];
+        for o in out.iter_mut() {
+            o.reset(0.0);
+        }
         // In a flat x, q has no x-gradient.
         let dirs = if self.flat_x {
             &[Dir::Y][..]
@@ -873,7 +882,6 @@ impl Discretisation {
                 out[k].add(1.0, &Lin::<16>::mul(&vel, &slope));
             }
         }
-        out
     }
 
     /// Assembles R(x) into `r` and ∂R/∂x into `sink`.
@@ -912,6 +920,9 @@ impl Discretisation {
             }
         }
         // Cells: time derivatives, sources, advection, dummies, datum.
+        // Scratch quantities, rebuilt in place per cell.
+        let mut adv = [Lin::<32>::cst(0.0); 2];
+        let mut src = Lin::<40>::cst(0.0);
         for j in 0..ny {
             for i in 0..nx {
                 let cell = (i, j);
@@ -924,21 +935,21 @@ impl Discretisation {
                 let phi = self.cell_var(x, cell, PHI);
                 let phi_pl = self.cell_var(x, cell, PHI_PL);
                 let p_ss = self.cell_var(x, cell, P_SS);
-                let adv = self.advection(x, cell);
+                self.advection(x, cell, &mut adv);
                 emit(r, sink, self.layout.idx(i, j, PHI_PL), 1.0, &adv[0]);
                 emit(r, sink, self.layout.idx(i, j, P_SS), 1.0, &adv[1]);
                 if self.dilatancy {
                     let s = c.plastic_source(phi.v, phi_pl.v, q.strain.v, q.p.v);
-                    let mut src = Lin::<40>::cst(s.value);
-                    src.grad(s.d_phi, &phi)
+                    src.reset(s.value)
+                        .grad(s.d_phi, &phi)
                         .grad(s.d_phi_pl, &phi_pl)
                         .grad(s.d_strain, &q.strain)
                         .grad(s.d_p, &q.p);
                     emit(r, sink, self.layout.idx(i, j, PHI_PL), -1.0, &src);
                 }
                 let s = c.shear_pressure_source(phi.v, q.strain.v, p_ss.v);
-                let mut src = Lin::<40>::cst(s.value);
-                src.grad(s.d_phi, &phi)
+                src.reset(s.value)
+                    .grad(s.d_phi, &phi)
                     .grad(s.d_strain, &q.strain)
                     .grad(s.d_p_ss, &p_ss);
                 emit(r, sink, self.layout.idx(i, j, P_SS), -1.0, &src);

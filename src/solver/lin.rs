@@ -28,6 +28,16 @@ impl<const N: usize> Lin<N> {
         }
     }
 
+    /// Makes `self` the constant `v` in place. The gradient storage is left
+    /// as it is (entries past `len` are never read), so unlike `cst` this
+    /// writes no arrays: large quantities are rebuilt in place with it.
+    #[inline]
+    pub fn reset(&mut self, v: f64) -> &mut Self {
+        self.v = v;
+        self.len = 0;
+        self
+    }
+
     /// An unknown itself: value `v`, derivative 1 with respect to unknown `idx`.
     #[inline]
     pub fn var(idx: usize, v: f64) -> Self {
