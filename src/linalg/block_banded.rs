@@ -164,6 +164,19 @@ fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
     Some(inv)
 }
 
+/// The larger of two magnitudes, as a plain comparison (vectorises, unlike
+/// `f64::max`; a NaN entry is skipped here and caught by the finiteness
+/// check of the solution).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+#[inline(always)]
+fn max3(a: f64, b: f64, c: f64) -> f64 {
+    fmax(fmax(a, b), c)
+}
+
 /// Iterates over the set bits of a column mask.
 #[inline(always)]
 fn columns(mask: u32) -> impl Iterator<Item = usize> {
@@ -300,26 +313,29 @@ impl<const M: usize> BlockBanded<M> {
         }
     }
 
+    /// Scales every row by 1 / its largest entry, then every column.
     fn equilibrate(&mut self) -> Result<(), LinearError> {
         let n = self.n;
         for j in 0..n {
+            // Row maxima, elementwise over the columns of the row's blocks.
             let mut big = [0.0f64; M];
             for c in 0..M {
                 for r in 0..M {
-                    big[r] = big[r]
-                        .max(self.diag[j][c][r].abs())
-                        .max(self.lower[j][c][r].abs())
-                        .max(self.upper[j][c][r].abs());
+                    big[r] = max3(
+                        big[r],
+                        self.diag[j][c][r].abs(),
+                        max3(0.0, self.lower[j][c][r].abs(), self.upper[j][c][r].abs()),
+                    );
                 }
             }
-            for c in columns(self.lower2_cols[j]) {
-                for r in 0..M {
-                    big[r] = big[r].max(self.lower2[j][c][r].abs());
-                }
-            }
-            for c in columns(self.upper2_cols[j]) {
-                for r in 0..M {
-                    big[r] = big[r].max(self.upper2[j][c][r].abs());
+            for (blocks, mask) in [
+                (&self.lower2, self.lower2_cols[j]),
+                (&self.upper2, self.upper2_cols[j]),
+            ] {
+                for c in columns(mask) {
+                    for r in 0..M {
+                        big[r] = fmax(big[r], blocks[j][c][r].abs());
+                    }
                 }
             }
             if big.contains(&0.0) {
@@ -349,50 +365,58 @@ impl<const M: usize> BlockBanded<M> {
             }
         }
         for j in 0..n {
-            let below2 = (j + 2 < n && self.lower2_cols[j + 2] != 0).then_some(j + 2);
-            let above2 = (j >= 2 && self.upper2_cols[j - 2] != 0).then_some(j - 2);
+            // The blocks holding block column j: D_j, L_{j+1}, U_{j-1}, and
+            // the outer L2_{j+2}, U2_{j-2} where their column is non-zero.
+            let below = (j + 1 < n).then_some(j + 1);
+            let above = j.checked_sub(1);
+            let below2 = (j + 2 < n).then_some(j + 2);
+            let above2 = j.checked_sub(2);
+            // Column maxima: elementwise over the blocks, then over rows.
+            let mut acc = self.diag[j].map(|col| col.map(f64::abs));
+            let mut fold = |block: &Block<M>, cols: u32| {
+                for c in columns(cols) {
+                    for r in 0..M {
+                        acc[c][r] = fmax(acc[c][r], block[c][r].abs());
+                    }
+                }
+            };
+            if let Some(k) = below {
+                fold(&self.lower[k], all::<M>());
+            }
+            if let Some(k) = above {
+                fold(&self.upper[k], all::<M>());
+            }
+            if let Some(k) = below2 {
+                fold(&self.lower2[k], self.lower2_cols[k]);
+            }
+            if let Some(k) = above2 {
+                fold(&self.upper2[k], self.upper2_cols[k]);
+            }
+            let mut s = [0.0f64; M];
             for c in 0..M {
-                let mut big = 0.0f64;
-                for r in 0..M {
-                    big = big.max(self.diag[j][c][r].abs());
-                    if j + 1 < n {
-                        big = big.max(self.lower[j + 1][c][r].abs());
-                    }
-                    if j > 0 {
-                        big = big.max(self.upper[j - 1][c][r].abs());
-                    }
-                    if let Some(k) = below2 {
-                        big = big.max(self.lower2[k][c][r].abs());
-                    }
-                    if let Some(k) = above2 {
-                        big = big.max(self.upper2[k][c][r].abs());
-                    }
-                }
-                let s = if big > 0.0 { 1.0 / big } else { 1.0 };
-                self.col_scale[j * M + c] = s;
-                for r in 0..M {
-                    self.diag[j][c][r] *= s;
-                }
-                if j + 1 < n {
+                let big = acc[c].iter().fold(0.0, |m, &v| fmax(m, v));
+                s[c] = if big > 0.0 { 1.0 / big } else { 1.0 };
+                self.col_scale[j * M + c] = s[c];
+            }
+            let scale = |block: &mut Block<M>, cols: u32| {
+                for c in columns(cols) {
                     for r in 0..M {
-                        self.lower[j + 1][c][r] *= s;
+                        block[c][r] *= s[c];
                     }
                 }
-                if j > 0 {
-                    for r in 0..M {
-                        self.upper[j - 1][c][r] *= s;
-                    }
-                }
-                if let Some(k) = below2 {
-                    for r in 0..M {
-                        self.lower2[k][c][r] *= s;
-                    }
-                }
-                if let Some(k) = above2 {
-                    for r in 0..M {
-                        self.upper2[k][c][r] *= s;
-                    }
-                }
+            };
+            scale(&mut self.diag[j], all::<M>());
+            if let Some(k) = below {
+                scale(&mut self.lower[k], all::<M>());
+            }
+            if let Some(k) = above {
+                scale(&mut self.upper[k], all::<M>());
+            }
+            if let Some(k) = below2 {
+                scale(&mut self.lower2[k], self.lower2_cols[k]);
+            }
+            if let Some(k) = above2 {
+                scale(&mut self.upper2[k], self.upper2_cols[k]);
             }
         }
         for e in self.extra.iter_mut() {
