@@ -664,11 +664,13 @@ impl Discretisation {
         let us = self.unknown(x, face.slot);
         let uf = self.unknown(x, face.slot + 1);
         let slip_n: Lin<2> = Lin::comb(&[(1.0, &uf), (-1.0, &us)]);
-        let slip_t = {
-            let ts = self.tangential_velocity(x, face, 0);
-            let tf = self.tangential_velocity(x, face, 1);
-            tf.v - ts.v
-        };
+        // Tangential velocities of both phases on the face (drag's slip,
+        // advection).
+        let tangential = [
+            self.tangential_velocity(x, face, 0),
+            self.tangential_velocity(x, face, 1),
+        ];
+        let slip_t = tangential[1].v - tangential[0].v;
         let slip = (slip_n.v * slip_n.v + slip_t * slip_t).sqrt();
         let drag = c.drag(phi_c.v, slip);
         let mut beta = Lin::<4>::cst(drag.value + self.beta_floor);
@@ -725,8 +727,7 @@ impl Discretisation {
                 accel.add(1.0, &Lin::<8>::mul(u, &dn));
             }
             if !flat_tangential {
-                let tangential = self.tangential_velocity(x, face, phase);
-                accel.add(1.0, &Lin::<8>::mul(&tangential, &dt));
+                accel.add(1.0, &Lin::<8>::mul(&tangential[phase], &dt));
             }
             emit_product(r, sink, row, rho, &fraction, &accel);
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
