@@ -134,6 +134,68 @@ fn shoot(grid: &Grid, c: &Closures, phi_pl: f64, g_normal: f64, s: f64) -> Vec<f
     phi
 }
 
+/// One end of a bracket: the abscissa, f there, and what f computed.
+struct End<T> {
+    x: f64,
+    f: f64,
+    data: T,
+}
+
+/// Illinois (modified regula falsi) for the root of an increasing,
+/// continuous f on the bracket `lo` (f < 0) .. `hi` (f ≥ 0); stops when
+/// the bracket is narrower than `tol_x` or |f| ≤ `tol_f` at the new point.
+/// It converges superlinearly: ~10 evaluations instead of ~45 for
+/// bisection to the same width. Returns the final bracket, whose `hi` end
+/// still has f ≥ 0.
+fn illinois<T>(
+    mut lo: End<T>,
+    mut hi: End<T>,
+    mut f: impl FnMut(f64) -> (f64, T),
+    tol_x: f64,
+    tol_f: f64,
+) -> (End<T>, End<T>) {
+    // -1: the last new point replaced `lo`, 1: it replaced `hi`.
+    let mut side = 0;
+    let (mut f_lo, mut f_hi) = (lo.f, hi.f);
+    for _ in 0..200 {
+        if hi.x - lo.x < tol_x {
+            break;
+        }
+        let secant = if f_hi != f_lo {
+            hi.x - f_hi * (hi.x - lo.x) / (f_hi - f_lo)
+        } else {
+            0.5 * (lo.x + hi.x)
+        };
+        let x = if secant > lo.x && secant < hi.x {
+            secant
+        } else {
+            0.5 * (lo.x + hi.x)
+        };
+        let (fx, data) = f(x);
+        let end = End { x, f: fx, data };
+        let done = fx.abs() <= tol_f;
+        if fx < 0.0 {
+            lo = end;
+            f_lo = fx;
+            if side == -1 {
+                f_hi *= 0.5;
+            }
+            side = -1;
+        } else {
+            hi = end;
+            f_hi = fx;
+            if side == 1 {
+                f_lo *= 0.5;
+            }
+            side = 1;
+        }
+        if done {
+            break;
+        }
+    }
+    (lo, hi)
+}
+
 /// The static equilibrium bed of grain volume `grain_volume` [m] with
 /// uniform φ_pl at bed-normal gravity `g_normal` = |g| cos θ.
 pub fn static_bed(
@@ -145,27 +207,33 @@ pub fn static_bed(
 ) -> Vec<f64> {
     let ny = grid.ny();
     let mass = |phi: &[f64]| (0..ny).map(|j| phi[j] * grid.y.width(j)).sum::<f64>();
-    let (mut lo, mut hi) = (0.0, ny as f64 - 1e-9);
-    let mut best = shoot(grid, c, phi_pl, g_normal, hi);
-    assert!(
-        mass(&best) >= grain_volume,
-        "grain volume exceeds what the column can hold"
+    // The grain volume of the profile with its surface at s (in cells) is
+    // continuous and increasing in s; find where it equals `grain_volume`.
+    let excess = |s: f64| {
+        let phi = shoot(grid, c, phi_pl, g_normal, s);
+        (mass(&phi) - grain_volume, phi)
+    };
+    let (f_lo, phi_lo) = excess(0.0);
+    let (f_hi, phi_hi) = excess(ny as f64 - 1e-9);
+    assert!(f_hi >= 0.0, "grain volume exceeds what the column can hold");
+    let (_, hi) = illinois(
+        End {
+            x: 0.0,
+            f: f_lo,
+            data: phi_lo,
+        },
+        End {
+            x: ny as f64 - 1e-9,
+            f: f_hi,
+            data: phi_hi,
+        },
+        excess,
+        1e-13,
+        1e-16 * grain_volume,
     );
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        let phi = shoot(grid, c, phi_pl, g_normal, mid);
-        if mass(&phi) < grain_volume {
-            lo = mid;
-        } else {
-            hi = mid;
-            best = phi;
-        }
-        if hi - lo < 1e-13 {
-            break;
-        }
-    }
-    // Remove the last bisection residual from the partly filled top cell so
+    // Remove the remaining excess (≥ 0) from the partly filled top cell so
     // the grain volume is exact.
+    let mut best = hi.data;
     let top = (0..ny).rev().find(|&j| best[j] > 0.0).unwrap_or(0);
     let excess = mass(&best) - grain_volume;
     best[top] -= excess / grid.y.width(top);
@@ -203,54 +271,32 @@ pub fn bed_for_phi0(
         let phi = static_bed(grid, c, phi_pl, grain_volume, g_normal);
         (bed_height_and_phi(grid, &phi, phi_top).1, phi)
     };
-    let (f_lo, _) = phi0_of(lo);
-    let (f_hi, _) = phi0_of(hi);
+    let (f_lo, bed_lo) = phi0_of(lo);
+    let (f_hi, bed_hi) = phi0_of(hi);
     if !(f_lo..=f_hi).contains(&target_phi0) {
         return Err((f_lo, f_hi));
     }
-    // Illinois (modified regula falsi) on the bracket: φ0(φ_pl,0) is smooth
-    // and increasing, so this converges superlinearly, ~10 static beds
-    // instead of ~40 for bisection.
-    let (mut a, mut b) = (lo, hi);
-    let (mut fa, mut fb) = (f_lo - target_phi0, f_hi - target_phi0);
-    let mut side = 0;
-    let mut best = (a, fa.abs());
-    for _ in 0..100 {
-        let c = if fb != fa {
-            b - fb * (b - a) / (fb - fa)
-        } else {
-            0.5 * (a + b)
-        };
-        let c = if c > a.min(b) && c < a.max(b) {
-            c
-        } else {
-            0.5 * (a + b)
-        };
-        let fc = phi0_of(c).0 - target_phi0;
-        if fc.abs() < best.1 {
-            best = (c, fc.abs());
-        }
-        if fc.abs() < 1e-13 || (b - a).abs() < 1e-13 {
-            break;
-        }
-        if (fc < 0.0) == (fa < 0.0) {
-            a = c;
-            fa = fc;
-            if side == -1 {
-                fb *= 0.5;
-            }
-            side = -1;
-        } else {
-            b = c;
-            fb = fc;
-            if side == 1 {
-                fa *= 0.5;
-            }
-            side = 1;
-        }
-    }
-    let phi_pl = best.0;
-    Ok((phi_pl, phi0_of(phi_pl).1))
+    // φ0(φ_pl,0) is smooth and increasing.
+    let (lo, hi) = illinois(
+        End {
+            x: lo,
+            f: f_lo - target_phi0,
+            data: bed_lo,
+        },
+        End {
+            x: hi,
+            f: f_hi - target_phi0,
+            data: bed_hi,
+        },
+        |phi_pl| {
+            let (phi0, bed) = phi0_of(phi_pl);
+            (phi0 - target_phi0, bed)
+        },
+        1e-13,
+        1e-13,
+    );
+    let best = if lo.f.abs() < hi.f.abs() { lo } else { hi };
+    Ok((best.x, best.data))
 }
 
 #[cfg(test)]
