@@ -13,6 +13,17 @@ pub struct Axis {
     centres: Vec<f64>,
     widths: Vec<f64>,
     periodic: bool,
+    /// Per face 0..=n: neighbours, centre distance and interpolation
+    /// weights, tabulated once (they are looked up in every assembly).
+    table: Vec<FaceGeometry>,
+}
+
+/// What the operators need to know about one face of an axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FaceGeometry {
+    neighbours: (Option<usize>, Option<usize>),
+    centre_distance: f64,
+    interp_weights: (f64, f64),
 }
 
 impl Axis {
@@ -51,12 +62,21 @@ impl Axis {
         assert!(faces.windows(2).all(|w| w[1] > w[0]), "faces must increase");
         let centres = faces.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
         let widths = faces.windows(2).map(|w| w[1] - w[0]).collect();
-        Axis {
+        let mut axis = Axis {
             faces,
             centres,
             widths,
             periodic,
-        }
+            table: Vec::new(),
+        };
+        axis.table = (0..=axis.n())
+            .map(|f| FaceGeometry {
+                neighbours: axis.compute_neighbours(f),
+                centre_distance: axis.compute_centre_distance(f),
+                interp_weights: axis.compute_interp_weights(f),
+            })
+            .collect();
+        axis
     }
 
     /// Number of cells.
@@ -94,7 +114,26 @@ impl Axis {
     }
 
     /// The cells on either side of face `f`: (below, above), `None` at a wall.
+    #[inline]
     pub fn neighbours(&self, f: usize) -> (Option<usize>, Option<usize>) {
+        self.table[f].neighbours
+    }
+
+    /// Distance between the centres on either side of face `f`; at a wall the
+    /// distance from the wall to the adjacent centre.
+    #[inline]
+    pub fn centre_distance(&self, f: usize) -> f64 {
+        self.table[f].centre_distance
+    }
+
+    /// Linear-interpolation weights (w_below, w_above) at face `f`, summing to
+    /// one; a wall takes the adjacent cell's value (zero normal gradient).
+    #[inline]
+    pub fn interp_weights(&self, f: usize) -> (f64, f64) {
+        self.table[f].interp_weights
+    }
+
+    fn compute_neighbours(&self, f: usize) -> (Option<usize>, Option<usize>) {
         let n = self.n();
         if self.periodic {
             let f = f % n;
@@ -106,11 +145,9 @@ impl Axis {
         }
     }
 
-    /// Distance between the centres on either side of face `f`; at a wall the
-    /// distance from the wall to the adjacent centre.
-    pub fn centre_distance(&self, f: usize) -> f64 {
+    fn compute_centre_distance(&self, f: usize) -> f64 {
         let n = self.n();
-        match self.neighbours(f) {
+        match self.compute_neighbours(f) {
             (Some(lo), Some(hi)) => {
                 if self.periodic && f.is_multiple_of(n) {
                     self.widths[lo] / 2.0 + self.widths[hi] / 2.0
@@ -124,10 +161,8 @@ impl Axis {
         }
     }
 
-    /// Linear-interpolation weights (w_below, w_above) at face `f`, summing to
-    /// one; a wall takes the adjacent cell's value (zero normal gradient).
-    pub fn interp_weights(&self, f: usize) -> (f64, f64) {
-        match self.neighbours(f) {
+    fn compute_interp_weights(&self, f: usize) -> (f64, f64) {
+        match self.compute_neighbours(f) {
             (Some(lo), Some(hi)) => {
                 let a = self.widths[lo] / 2.0;
                 let b = self.widths[hi] / 2.0;
