@@ -177,6 +177,14 @@ fn max3(a: f64, b: f64, c: f64) -> f64 {
     fmax(fmax(a, b), c)
 }
 
+/// The `j`-th block of `M` values of a vector.
+#[inline(always)]
+fn segment<const M: usize>(v: &[f64], j: usize) -> [f64; M] {
+    let mut out = [0.0; M];
+    out.copy_from_slice(&v[j * M..(j + 1) * M]);
+    out
+}
+
 /// Iterates over the set bits of a column mask.
 #[inline(always)]
 fn columns(mask: u32) -> impl Iterator<Item = usize> {
@@ -286,11 +294,7 @@ impl<const M: usize> BlockBanded<M> {
 
     /// y = J x with the matrix as assembled (call before `solve`).
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
-        let part = |j: usize| -> [f64; M] {
-            let mut v = [0.0; M];
-            v.copy_from_slice(&x[j * M..(j + 1) * M]);
-            v
-        };
+        let part = |j: usize| segment::<M>(x, j);
         for j in 0..self.n {
             let mut s = [0.0; M];
             mat_vec_add(&self.diag[j], &part(j), &mut s);
@@ -353,14 +357,14 @@ impl<const M: usize> BlockBanded<M> {
                     self.upper[j][c][r] *= s[r];
                 }
             }
-            for c in columns(self.lower2_cols[j]) {
-                for r in 0..M {
-                    self.lower2[j][c][r] *= s[r];
-                }
-            }
-            for c in columns(self.upper2_cols[j]) {
-                for r in 0..M {
-                    self.upper2[j][c][r] *= s[r];
+            for (blocks, mask) in [
+                (&mut self.lower2, self.lower2_cols[j]),
+                (&mut self.upper2, self.upper2_cols[j]),
+            ] {
+                for c in columns(mask) {
+                    for r in 0..M {
+                        blocks[j][c][r] *= s[r];
+                    }
                 }
             }
         }
@@ -467,11 +471,7 @@ impl<const M: usize> BlockBanded<M> {
     /// Applies the factored band: b ← T⁻¹ b.
     fn precondition(&self, b: &mut [f64]) {
         let n = self.n;
-        let part = |b: &[f64], j: usize| -> [f64; M] {
-            let mut v = [0.0; M];
-            v.copy_from_slice(&b[j * M..(j + 1) * M]);
-            v
-        };
+        let part = segment::<M>;
         for j in 0..n {
             let mut z = part(b, j);
             if j > 1 {
