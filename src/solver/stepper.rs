@@ -398,6 +398,11 @@ impl Stepper {
             &mut self.solver,
         );
         self.stats.jacobians += 1;
+        // Whether the last update was damped (or the search failed): then
+        // the next full step is likely rejected too (79 % in the bench,
+        // against 26 % after a full step), and its first trial assembles
+        // the residual only.
+        let mut last_damped = false;
         for it in 0..self.opts.newton_max_iter {
             self.stats.newton_iterations += 1;
             for (d, r) in self.delta.iter_mut().zip(&self.r) {
@@ -445,8 +450,9 @@ impl Stepper {
             // ν_max cap, sources ∝ |D|) can defeat it for every λ; then the
             // best step tried is taken and the iteration limit decides.
             // The first (full) trial assembles the Jacobian too, as it is
-            // usually accepted; shorter trials assemble residuals only
-            // (values only, no gradients: 1.6× cheaper).
+            // usually accepted (unless the last update was damped); shorter
+            // trials assemble residuals only (values only, no gradients:
+            // ~2× cheaper). Either way the iterates are the same.
             let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
             let mut jacobian_at_cand = false;
@@ -454,7 +460,7 @@ impl Stepper {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + lambda * self.delta[k];
                 }
-                jacobian_at_cand = trial == 0;
+                jacobian_at_cand = trial == 0 && !last_damped;
                 if jacobian_at_cand {
                     self.assemble_candidate();
                 } else {
@@ -481,6 +487,7 @@ impl Stepper {
                 }
                 lambda *= 0.5;
             }
+            last_damped = !accepted || lambda < 1.0;
             if accepted && !jacobian_at_cand {
                 self.assemble_candidate();
             }
