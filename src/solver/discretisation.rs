@@ -376,12 +376,13 @@ impl Discretisation {
         f: usize,
         g: usize,
         get: impl Fn((usize, usize)) -> Lin<M>,
-    ) -> Lin<N> {
+        out: &mut Lin<N>,
+    ) {
         let (xl, xh) = self.grid.x.neighbours(f);
         let (wxl, wxh) = self.grid.x.interp_weights(f);
         let (yl, yh) = self.grid.y.neighbours(g);
         let (wyl, wyh) = self.grid.y.interp_weights(g);
-        let mut out = Lin::cst(0.0);
+        out.reset(0.0);
         // In a flat x both x-neighbours are the one cell.
         let xs = if self.flat_x {
             [(xl, 1.0), (None, 0.0)]
@@ -398,7 +399,6 @@ impl Discretisation {
                 }
             }
         }
-        out
     }
 
     /// Computes the cell and corner quantities of `ws` at state `x`.
@@ -411,15 +411,15 @@ impl Discretisation {
                 for ph in 0..2 {
                     let dx = self.grid.x.width(i);
                     let dy = self.grid.y.width(j);
-                    q.dxx[ph] = if self.flat_x {
-                        Lin::cst(0.0)
+                    if self.flat_x {
+                        q.dxx[ph].reset(0.0);
                     } else {
-                        Lin::comb(&[
+                        q.dxx[ph].set_comb(&[
                             (1.0 / dx, &self.u(x, i + 1, j, ph)),
                             (-1.0 / dx, &self.u(x, i, j, ph)),
-                        ])
-                    };
-                    q.dyy[ph] = Lin::comb(&[
+                        ]);
+                    }
+                    q.dyy[ph].set_comb(&[
                         (1.0 / dy, &self.v(x, i, j + 1, ph)),
                         (-1.0 / dy, &self.v(x, i, j, ph)),
                     ]);
@@ -456,32 +456,36 @@ impl Discretisation {
         let hx = self.grid.x.centre_distance(f);
         let (yl, yh) = self.grid.y.neighbours(g);
         let (xl, xh) = self.grid.x.neighbours(f);
-        let mut dudy = [Lin::cst(0.0); 2];
-        let mut dvdx = [Lin::cst(0.0); 2];
+        let CornerQ {
+            dudy,
+            dvdx,
+            dxy,
+            visc,
+        } = out;
         for ph in 0..2 {
             let below = yl.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
             let above = yh.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
-            dudy[ph] = Lin::comb(&[(1.0 / hy, &above), (-1.0 / hy, &below)]);
-            if !self.flat_x {
+            dudy[ph].set_comb(&[(1.0 / hy, &above), (-1.0 / hy, &below)]);
+            if self.flat_x {
+                dvdx[ph].reset(0.0);
+            } else {
                 let left = xl.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
                 let right = xh.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
-                dvdx[ph] = Lin::comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
+                dvdx[ph].set_comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
             }
+            dxy[ph].set_comb(&[(0.5, &dudy[ph]), (0.5, &dvdx[ph])]);
         }
-        let dxy_s: Lin<4> = Lin::comb(&[(0.5, &dudy[0]), (0.5, &dvdx[0])]);
-        let dxy_f: Lin<4> = Lin::comb(&[(0.5, &dudy[1]), (0.5, &dvdx[1])]);
-        out.dudy = dudy;
-        out.dvdx = dvdx;
         let at = |c: (usize, usize)| &cells[self.cell_index(c.0, c.1)];
-        let dxx: Lin<8> = self.corner_interp(f, g, |c| at(c).dxx[0]);
-        let dyy: Lin<8> = self.corner_interp(f, g, |c| at(c).dyy[0]);
-        let p: Lin<16> = self.corner_interp(f, g, |c| at(c).p);
-        let phi: Lin<4> = self.corner_interp(f, g, |c| self.cell_var(x, c, PHI));
+        let (mut dxx, mut dyy) = (Lin::<8>::cst(0.0), Lin::<8>::cst(0.0));
+        let (mut p, mut phi) = (Lin::<16>::cst(0.0), Lin::<4>::cst(0.0));
+        self.corner_interp(f, g, |c| at(c).dxx[0], &mut dxx);
+        self.corner_interp(f, g, |c| at(c).dyy[0], &mut dyy);
+        self.corner_interp(f, g, |c| at(c).p, &mut p);
+        self.corner_interp(f, g, |c| self.cell_var(x, c, PHI), &mut phi);
         let mut strain = Lin::cst(0.0);
-        self.strain_norm(&dxx, &dyy, &dxy_s, &mut strain);
-        self.solid_viscosity(&strain, &p, frozen, recording, &mut out.visc[0]);
-        self.fluid_viscosity(&phi, &strain, &p, &mut out.visc[1]);
-        out.dxy = [dxy_s, dxy_f];
+        self.strain_norm(&dxx, &dyy, &dxy[0], &mut strain);
+        self.solid_viscosity(&strain, &p, frozen, recording, &mut visc[0]);
+        self.fluid_viscosity(&phi, &strain, &p, &mut visc[1]);
     }
 
     /// ‖D^s‖ and the normal stresses of cell (i, j); needs the corners.
@@ -521,7 +525,7 @@ impl Discretisation {
         self.fluid_viscosity(&phi, &q.strain, &q.p, &mut q.visc[1]);
         for ph in 0..2 {
             for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
-                q.dev[ph][n] = Lin::comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
+                q.dev[ph][n].set_comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
             }
         }
     }
@@ -724,10 +728,10 @@ impl Discretisation {
             let flat_normal = self.flat_x && face.dir == Dir::X;
             let flat_tangential = self.flat_x && face.dir == Dir::Y;
             if !flat_normal {
-                accel.add(1.0, &Lin::<8>::mul(u, &dn));
+                accel.add_product(1.0, u, &dn);
             }
             if !flat_tangential {
-                accel.add(1.0, &Lin::<8>::mul(&tangential[phase], &dt));
+                accel.add_product(1.0, &tangential[phase], &dt);
             }
             emit_product(r, sink, row, rho, &fraction, &accel);
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
@@ -802,8 +806,9 @@ impl Discretisation {
             .grad(dw * (phi_lo.v - phi_hi.v), &us);
         let mut one_minus = Lin::<4>::cst(1.0);
         one_minus.add(-1.0, &phi);
-        let fs = Lin::comb(&[(area, &Lin::<8>::mul(&phi, &us))]);
-        let ff = Lin::comb(&[(area, &Lin::<8>::mul(&one_minus, &uf))]);
+        let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
+        fs.add_product(area, &phi, &us);
+        ff.add_product(area, &one_minus, &uf);
         (fs, ff)
     }
 
@@ -880,7 +885,7 @@ impl Discretisation {
                     slope.add(1.0 - w, &diff);
                     slope.grad(-dw * diff.v, &vel);
                 }
-                out[k].add(1.0, &Lin::<16>::mul(&vel, &slope));
+                out[k].add_product(1.0, &vel, &slope);
             }
         }
     }

@@ -81,6 +81,31 @@ impl<const N: usize> Lin<N> {
         out
     }
 
+    /// self += a (x y), without forming the product: the same values and
+    /// partials, rounded as `add(a, &Lin::mul(x, y))` rounds them.
+    #[inline]
+    pub fn add_product<const A: usize, const B: usize>(
+        &mut self,
+        a: f64,
+        x: &Lin<A>,
+        y: &Lin<B>,
+    ) -> &mut Self {
+        self.v += a * (x.v * y.v);
+        if a != 0.0 {
+            if y.v != 0.0 {
+                for k in 0..x.len {
+                    self.push(x.idx[k], a * (y.v * x.d[k]));
+                }
+            }
+            if x.v != 0.0 {
+                for k in 0..y.len {
+                    self.push(y.idx[k], a * (x.v * y.d[k]));
+                }
+            }
+        }
+        self
+    }
+
     /// A linear combination Σ a_k x_k of same-capacity quantities.
     #[inline]
     pub fn comb<const M: usize>(terms: &[(f64, &Lin<M>)]) -> Self {
@@ -89,6 +114,15 @@ impl<const N: usize> Lin<N> {
             out.add(*a, *x);
         }
         out
+    }
+
+    /// Makes `self` the linear combination Σ a_k x_k in place (see `reset`).
+    #[inline]
+    pub fn set_comb<const M: usize>(&mut self, terms: &[(f64, &Lin<M>)]) {
+        self.reset(0.0);
+        for (a, x) in terms {
+            self.add(*a, *x);
+        }
     }
 
     /// The (index, derivative) pairs.
@@ -160,6 +194,12 @@ mod tests {
         assert_eq!(p.v, 6.0);
         let g: Vec<_> = p.terms().collect();
         assert_eq!(g, vec![(0, 3.0), (1, 2.0)]);
+        let mut q = Lin::<8>::cst(1.0);
+        q.add_product(0.5, &x, &y);
+        let mut r = Lin::<8>::cst(1.0);
+        r.add(0.5, &Lin::<8>::mul(&x, &y));
+        assert_eq!(q.v, r.v);
+        assert_eq!(q.terms().collect::<Vec<_>>(), r.terms().collect::<Vec<_>>());
         let c = Lin::<8>::comb(&[(2.0, &x), (-1.0, &y)]);
         assert_eq!(c.v, 1.0);
         assert_eq!(c.terms().collect::<Vec<_>>(), vec![(0, 2.0), (1, -1.0)]);
