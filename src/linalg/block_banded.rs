@@ -116,16 +116,14 @@ fn mat_mul<const M: usize>(a: &Block<M>, b: &Block<M>) -> Block<M> {
     c
 }
 
-/// A⁻¹ by Gauss–Jordan elimination with partial pivoting; `None` on an
-/// exactly zero (or non-finite) pivot. The blocks are equilibrated first,
-/// so the explicit inverse loses nothing that matters against LU solves;
-/// GMRES corrects the rest to its tolerance.
+/// A⁻¹ by Gauss–Jordan elimination with partial pivoting, in place (the
+/// identity's columns replace the eliminated ones, M³ multiply-adds);
+/// `None` on an exactly zero (or non-finite) pivot. The blocks are
+/// equilibrated first, so the explicit inverse loses nothing that matters
+/// against LU solves.
 fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
     let mut m = *a;
-    let mut inv = [[0.0; M]; M];
-    for (k, col) in inv.iter_mut().enumerate() {
-        col[k] = 1.0;
-    }
+    let mut swaps = [0usize; M];
     for k in 0..M {
         let mut p = k;
         let mut best = m[k][k].abs();
@@ -138,30 +136,37 @@ fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
         if best == 0.0 || !best.is_finite() {
             return None;
         }
+        swaps[k] = p;
         if p != k {
-            for c in 0..M {
-                m[c].swap(k, p);
-                inv[c].swap(k, p);
+            for col in m.iter_mut() {
+                col.swap(k, p);
             }
         }
         let scale = 1.0 / m[k][k];
-        for c in 0..M {
-            m[c][k] *= scale;
-            inv[c][k] *= scale;
-        }
-        // Eliminate column k from every other row (row k itself has a zero
-        // factor, so the loops need no branch).
+        // Column k becomes the identity's column e_k, then row k is scaled
+        // and column k eliminated from every other row (row k itself has a
+        // zero factor, so the loops need no branch).
         let mut factor = m[k];
         factor[k] = 0.0;
-        for c in 0..M {
-            let (mk, ik) = (m[c][k], inv[c][k]);
+        m[k] = [0.0; M];
+        m[k][k] = 1.0;
+        for col in m.iter_mut() {
+            col[k] *= scale;
+        }
+        for col in m.iter_mut() {
+            let t = col[k];
             for r in 0..M {
-                m[c][r] -= factor[r] * mk;
-                inv[c][r] -= factor[r] * ik;
+                col[r] -= factor[r] * t;
             }
         }
     }
-    Some(inv)
+    // The rows were swapped: (P A)⁻¹ P = A⁻¹, the columns in reverse order.
+    for k in (0..M).rev() {
+        if swaps[k] != k {
+            m.swap(k, swaps[k]);
+        }
+    }
+    Some(m)
 }
 
 /// The larger of two magnitudes, as a plain comparison (vectorises, unlike
@@ -736,6 +741,32 @@ mod tests {
             .map(|(p, q)| (p - q).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-9, "max error {err:e}");
+    }
+
+    #[test]
+    fn inverse_with_row_swaps() {
+        // Small diagonal entries force a row swap at every step.
+        let mut a = [[0.0f64; 5]; 5];
+        for (c, col) in a.iter_mut().enumerate() {
+            for (r, v) in col.iter_mut().enumerate() {
+                *v = if r == c {
+                    1e-3 * (r + 1) as f64
+                } else {
+                    ((3 * r + 7 * c) % 11) as f64 - 5.0
+                };
+            }
+        }
+        let inv = invert(&a).unwrap();
+        for k in 0..5 {
+            for r in 0..5 {
+                let p: f64 = (0..5).map(|i| a[i][r] * inv[k][i]).sum();
+                let want = if r == k { 1.0 } else { 0.0 };
+                assert!((p - want).abs() < 1e-12, "(A A⁻¹)[{r}][{k}] = {p}");
+            }
+        }
+        let mut zero_column = a;
+        zero_column[2] = [0.0; 5];
+        assert!(invert(&zero_column).is_none());
     }
 
     /// A system with couplings two block rows away (exactly factored) and,
