@@ -647,7 +647,7 @@ impl<const M: usize> BlockBanded<M> {
 }
 
 impl<const M: usize> Sink for BlockBanded<M> {
-    #[inline]
+    #[inline(always)]
     fn add(&mut self, row: usize, col: u32, value: f64) {
         let col = col as usize;
         let (br, bc) = (row / M, col / M);
