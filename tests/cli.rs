@@ -132,8 +132,18 @@ fn a_failing_run_names_field_cell_and_time_and_leaves_a_state_dump() {
 fn sigint_stops_the_run_and_writes_what_it_has() {
     let dir = tempfile::tempdir().unwrap();
     let case = case_path("fig2_phi0_0.562.toml");
+    // A long run, so that it is still going when interrupted (the 600 s
+    // case itself can finish within the wait on a fast machine).
     let mut child = Command::new(env!("CARGO_BIN_EXE_dilatant"))
-        .args(["run", &case, "--out", "out", "--quiet"])
+        .args([
+            "run",
+            &case,
+            "--out",
+            "out",
+            "--quiet",
+            "--set",
+            "time.end=100000",
+        ])
         .current_dir(dir.path())
         .spawn()
         .unwrap();
