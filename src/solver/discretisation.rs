@@ -349,6 +349,23 @@ impl Discretisation {
         ws.recording = false;
     }
 
+    /// [`Discretisation::assemble`] at the reference state `x_ref`, recording
+    /// the frozen viscosities there in the same pass, as
+    /// [`Discretisation::freeze_viscosity`] followed by `assemble` would
+    /// (one `prepare` instead of two).
+    pub fn freeze_and_assemble<S: Sink>(
+        &self,
+        x_ref: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        ws.recording = true;
+        self.assemble(x_ref, bdf, ws, r, sink);
+        ws.recording = false;
+    }
+
     /// Makes every frictional viscosity implicit (no frozen locations).
     pub fn unfreeze_viscosity(&self, ws: &mut Workspace) {
         ws.frozen_cells.fill(None);

@@ -389,7 +389,9 @@ impl Stepper {
     fn newton(&mut self) -> Result<(), String> {
         self.trial.copy_from_slice(&self.pred);
         let phi_max = self.disc.closures.contact.phi_rcp;
-        assemble_jacobian(
+        // The first assembly, at the predictor, also freezes the ghost
+        // viscosities there for the whole attempt.
+        freeze_and_assemble_jacobian(
             &self.disc,
             &self.trial,
             &self.bdf,
@@ -603,7 +605,6 @@ impl Stepper {
     fn attempt(&mut self, h: f64) -> Attempt {
         self.set_bdf(h);
         self.predict(h);
-        self.disc.freeze_viscosity(&self.pred, &mut self.ws);
         if let Err(e) = self.newton() {
             return Attempt::NewtonFailed(e);
         }
@@ -835,6 +836,23 @@ fn assemble_jacobian(
     match solver {
         LinearSolver::Column(b) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         LinearSolver::Sparse(s) => disc.assemble(x, bdf, ws, r, s),
+    }
+}
+
+/// [`assemble_jacobian`] at the step's reference state, freezing the ghost
+/// viscosities there (see [`Discretisation::freeze_viscosity`]).
+fn freeze_and_assemble_jacobian(
+    disc: &Discretisation,
+    x_ref: &[f64],
+    bdf: &Bdf,
+    ws: &mut Workspace,
+    r: &mut [f64],
+    solver: &mut LinearSolver,
+) {
+    solver.clear();
+    match solver {
+        LinearSolver::Column(b) => disc.freeze_and_assemble(x_ref, bdf, ws, r, b.as_mut()),
+        LinearSolver::Sparse(s) => disc.freeze_and_assemble(x_ref, bdf, ws, r, s),
     }
 }
 
