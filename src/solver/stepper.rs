@@ -391,13 +391,14 @@ impl Stepper {
         let phi_max = self.disc.closures.contact.phi_rcp;
         // The first assembly, at the predictor, also freezes the ghost
         // viscosities there for the whole attempt.
-        freeze_and_assemble_jacobian(
+        assemble_jacobian(
             &self.disc,
             &self.trial,
             &self.bdf,
             &mut self.ws,
             &mut self.r,
             &mut self.solver,
+            true,
         );
         self.stats.jacobians += 1;
         // Whether the last update was damped (or the search failed): then
@@ -543,6 +544,7 @@ impl Stepper {
             &mut self.ws,
             &mut self.r_cand,
             &mut self.solver,
+            false,
         );
         self.stats.jacobians += 1;
     }
@@ -824,6 +826,9 @@ impl Stepper {
 
 /// Clears `solver` and assembles the residual at `x` into `r` and the
 /// Jacobian into `solver`, dispatching on the solver once (not per entry).
+/// With `freeze`, `x` is the step's reference state and the ghost
+/// viscosities are frozen there in the same pass
+/// ([`Discretisation::freeze_and_assemble`]).
 fn assemble_jacobian(
     disc: &Discretisation,
     x: &[f64],
@@ -831,28 +836,14 @@ fn assemble_jacobian(
     ws: &mut Workspace,
     r: &mut [f64],
     solver: &mut LinearSolver,
+    freeze: bool,
 ) {
     solver.clear();
-    match solver {
-        LinearSolver::Column(b) => disc.assemble(x, bdf, ws, r, b.as_mut()),
-        LinearSolver::Sparse(s) => disc.assemble(x, bdf, ws, r, s),
-    }
-}
-
-/// [`assemble_jacobian`] at the step's reference state, freezing the ghost
-/// viscosities there (see [`Discretisation::freeze_viscosity`]).
-fn freeze_and_assemble_jacobian(
-    disc: &Discretisation,
-    x_ref: &[f64],
-    bdf: &Bdf,
-    ws: &mut Workspace,
-    r: &mut [f64],
-    solver: &mut LinearSolver,
-) {
-    solver.clear();
-    match solver {
-        LinearSolver::Column(b) => disc.freeze_and_assemble(x_ref, bdf, ws, r, b.as_mut()),
-        LinearSolver::Sparse(s) => disc.freeze_and_assemble(x_ref, bdf, ws, r, s),
+    match (solver, freeze) {
+        (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
+        (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
+        (LinearSolver::Sparse(s), false) => disc.assemble(x, bdf, ws, r, s),
+        (LinearSolver::Sparse(s), true) => disc.freeze_and_assemble(x, bdf, ws, r, s),
     }
 }
 
