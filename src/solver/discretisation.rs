@@ -754,41 +754,19 @@ impl Discretisation {
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
             emit_product(r, sink, row, 1.0, &fraction, &dp);
             // Stress divergence: τ = 2 visc dev(D) at cells, 2 visc D_xy at corners.
+            // The cells (normal stress) or corners (shear stress) on either
+            // side, with their coefficients.
             if !flat_normal {
-                emit_product(
-                    r,
-                    sink,
-                    row,
-                    -2.0 / face.h,
-                    &hi.visc[phase],
-                    &hi.dev[phase][n_axis],
-                );
-                emit_product(
-                    r,
-                    sink,
-                    row,
-                    2.0 / face.h,
-                    &lo.visc[phase],
-                    &lo.dev[phase][n_axis],
-                );
+                for (cell, a) in [(hi, -2.0), (lo, 2.0)] {
+                    let (visc, dev) = (&cell.visc[phase], &cell.dev[phase][n_axis]);
+                    emit_product(r, sink, row, a / face.h, visc, dev);
+                }
             }
             if !flat_tangential {
-                emit_product(
-                    r,
-                    sink,
-                    row,
-                    -2.0 / face.t_width,
-                    &q_hi.visc[phase],
-                    &q_hi.dxy[phase],
-                );
-                emit_product(
-                    r,
-                    sink,
-                    row,
-                    2.0 / face.t_width,
-                    &q_lo.visc[phase],
-                    &q_lo.dxy[phase],
-                );
+                for (corner, a) in [(q_hi, -2.0), (q_lo, 2.0)] {
+                    let (visc, dxy) = (&corner.visc[phase], &corner.dxy[phase]);
+                    emit_product(r, sink, row, a / face.t_width, visc, dxy);
+                }
             }
             let drag_sign = if phase == 0 { -1.0 } else { 1.0 };
             emit_product(r, sink, row, drag_sign, &beta, &slip_n);
