@@ -200,3 +200,61 @@ fn two_d_jacobian_matches_finite_differences() {
         );
     }
 }
+
+/// A residual assembled over a window of rows equals, bit for bit, the full
+/// residual in the unknowns of those rows (the line search relies on it).
+#[test]
+fn windowed_residual_equals_full_residual_in_its_rows() {
+    use dilatant::solver::lin::NoJacobian;
+    let grids = [
+        Grid::column(16, 1.6e-3, 2.0, 3e-4),
+        Grid {
+            x: Axis::uniform(3, 6e-4, false),
+            y: Axis::uniform(9, 6e-4, false),
+        },
+    ];
+    for grid in grids {
+        let ny = grid.ny();
+        let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+        let x = state(&d);
+        let bdf = Bdf {
+            c0: 150.0,
+            hist: x.iter().map(|v| -140.0 * v).collect(),
+        };
+        let mut ws = Workspace::new(&d.grid);
+        d.freeze_viscosity(&x, &mut ws);
+        let mut full = vec![0.0; d.len()];
+        d.assemble(&x, &bdf, &mut ws, &mut full, &mut NoJacobian);
+        let l = d.layout;
+        for rows in [
+            0..1,
+            0..3,
+            2..5,
+            ny / 2 - 1..ny / 2 + 2,
+            ny - 3..ny,
+            ny - 1..ny,
+        ] {
+            // Leave the workspace holding another state's quantities, so
+            // that the window must compute everything its rows read.
+            let other: Vec<f64> = x.iter().map(|v| 1.1 * v).collect();
+            let mut scratch = vec![0.0; d.len()];
+            d.assemble(&other, &bdf, &mut ws, &mut scratch, &mut NoJacobian);
+            let mut part = vec![f64::NAN; d.len()];
+            d.assemble_rows(&x, &bdf, &mut ws, &mut part, &mut NoJacobian, rows.clone());
+            for j in rows.clone() {
+                for i in 0..l.nx {
+                    for (var, name) in NAMES.iter().enumerate() {
+                        let k = l.idx(i, j, var);
+                        assert_eq!(
+                            part[k].to_bits(),
+                            full[k].to_bits(),
+                            "{name} in cell ({i}, {j}), window {rows:?}: {} vs {}",
+                            part[k],
+                            full[k]
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

@@ -44,6 +44,12 @@ const DRY_PHI: f64 = 1e-3;
 /// Relaxation time of p_ss in dry cells [s].
 const DRY_TIME: f64 = 1e-3;
 
+/// Rows beyond a residual window whose cell and corner quantities are
+/// computed: its residuals read them one row away (the test
+/// `windowed_residual_equals_full_residual_in_its_rows` fails with 0), and
+/// one more is a margin.
+const HALO: usize = 2;
+
 /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
 const UPWIND_WIDTH: f64 = 1e-9;
 
@@ -345,7 +351,7 @@ impl Discretisation {
     /// implicit with its exact Jacobian (docs/NUMERICS.md §4).
     pub fn freeze_viscosity(&self, x_ref: &[f64], ws: &mut Workspace) {
         ws.recording = true;
-        self.prepare(x_ref, ws);
+        self.prepare(x_ref, ws, 0..self.grid.ny());
         ws.recording = false;
     }
 
@@ -418,10 +424,15 @@ impl Discretisation {
         }
     }
 
-    /// Computes the cell and corner quantities of `ws` at state `x`.
-    fn prepare(&self, x: &[f64], ws: &mut Workspace) {
+    /// Computes the cell and corner quantities of `ws` at state `x`, in the
+    /// rows of cells `rows` (all of them in a full assembly) and the halo
+    /// of [`HALO`] rows around them.
+    fn prepare(&self, x: &[f64], ws: &mut Workspace, rows: std::ops::Range<usize>) {
         let (nx, ny) = (self.grid.nx(), self.grid.ny());
-        for j in 0..ny {
+        let around = |h: usize, extra: usize| {
+            rows.start.saturating_sub(h)..(rows.end + h + extra).min(ny + extra)
+        };
+        for j in around(HALO, 0) {
             for i in 0..nx {
                 let q = &mut ws.cells[j * nx + i];
                 q.p = self.particle_pressure(x, (i, j));
@@ -444,14 +455,14 @@ impl Discretisation {
             }
         }
         let cx = self.cx();
-        for g in 0..=ny {
+        for g in around(HALO, 1) {
             for f in 0..cx {
                 let k = g * cx + f;
                 let frozen = &mut ws.frozen_corners[k];
                 self.corner(x, &ws.cells, f, g, &mut ws.corners[k], frozen, ws.recording);
             }
         }
-        for j in 0..ny {
+        for j in around(HALO, 0) {
             for i in 0..nx {
                 self.cell_stress(x, ws, i, j);
             }
@@ -894,13 +905,30 @@ impl Discretisation {
         r: &mut [f64],
         sink: &mut S,
     ) {
+        self.assemble_rows(x, bdf, ws, r, sink, 0..self.grid.ny());
+    }
+
+    /// The residual of the unknowns of the cells in rows `rows` only (their
+    /// y-momentum at the top faces included), bit-identical to those of a
+    /// full [`Discretisation::assemble`]; the other entries of `r` are
+    /// meaningless. Only the terms these rows reach are computed, so a
+    /// window of a few rows costs a few rows' share of a full assembly.
+    pub fn assemble_rows<S: Sink>(
+        &self,
+        x: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+        rows: std::ops::Range<usize>,
+    ) {
         self.values_only.set(!S::JACOBIAN);
         r.fill(0.0);
-        self.prepare(x, ws);
+        self.prepare(x, ws, rows.clone());
         let (nx, ny) = (self.grid.nx(), self.grid.ny());
         let c = &self.closures;
         // Faces: momentum, and fluxes into the cells.
-        for j in 0..ny {
+        for j in rows.clone() {
             for f in 0..self.cx() {
                 if self.grid.x.is_wall(f) {
                     continue;
@@ -913,7 +941,9 @@ impl Discretisation {
                 }
             }
         }
-        for g in 1..ny {
+        // Face g is the top face of cell g-1 (its y-momentum row) and
+        // carries the fluxes between cells g-1 and g.
+        for g in rows.start.max(1)..(rows.end + 1).min(ny) {
             for i in 0..nx {
                 let face = self.y_face(i, g);
                 self.momentum(x, bdf, ws, &face, r, sink);
@@ -924,7 +954,7 @@ impl Discretisation {
         // Scratch quantities, rebuilt in place per cell.
         let mut adv = [Lin::<32>::cst(0.0); 2];
         let mut src = Lin::<40>::cst(0.0);
-        for j in 0..ny {
+        for j in rows {
             for i in 0..nx {
                 let cell = (i, j);
                 let q = &ws.cells[self.cell_index(i, j)];
