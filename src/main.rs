@@ -343,8 +343,12 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     let wall = start.elapsed().as_secs_f64();
     let total = outcome.stats.plus(&outcome.initial.settle_stats);
     let steps = total.steps;
-    let (newton, jacobians, residuals) =
-        (total.newton_iterations, total.jacobians, total.residuals);
+    let (newton, jacobians, residuals, windows) = (
+        total.newton_iterations,
+        total.jacobians,
+        total.residuals,
+        total.window_residuals,
+    );
     let rejected = total.rejected_error + total.rejected_newton;
     println!(
         "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
@@ -352,7 +356,8 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     );
     println!(
         "wall {wall:.3} s; steps {steps} ({} settling), {rejected} rejected; \
-         Newton iterations {newton}; Jacobians {jacobians}, residuals {residuals}; \
+         Newton iterations {newton}; Jacobians {jacobians}, residuals {residuals} \
+         (+{windows} windowed); \
          {:.0} ns per cell-step; {:.0} ns per cell-Newton-iteration",
         outcome.initial.settle_steps,
         wall * 1e9 / (steps as f64 * cells as f64),

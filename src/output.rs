@@ -177,6 +177,8 @@ pub struct Summary {
     pub jacobians: usize,
     /// Residual-only assemblies (shortened line-search trials).
     pub residuals: usize,
+    /// Line-search trials assembled over a window of rows only.
+    pub window_residuals: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
     pub wall_seconds: f64,
@@ -244,6 +246,7 @@ impl Summary {
             newton_iterations: out.stats.newton_iterations,
             jacobians: out.stats.jacobians,
             residuals: out.stats.residuals,
+            window_residuals: out.stats.window_residuals,
             rescues: out.stats.rescues,
             wall_seconds,
             time_scale: sim.scales.time,

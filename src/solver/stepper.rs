@@ -62,6 +62,10 @@ const PHI_UNDERSHOOT: f64 = 1e-6;
 /// Backtracking halvings tried per Newton update.
 const LINE_SEARCH_HALVINGS: usize = 10;
 
+/// Widest window of rows (cells) whose residual a line-search trial
+/// assembles alone; wider ones are assembled in full.
+const WINDOW_MAX_ROWS: usize = 24;
+
 /// Row-equilibrated residual norm, the line-search merit function.
 fn merit(r: &[f64], scale: &[f64]) -> f64 {
     r.iter()
@@ -82,6 +86,9 @@ pub struct Stats {
     /// Residual-only assemblies (line-search trials).
     #[serde(default)]
     pub residuals: usize,
+    /// Line-search trials assembled over a window of rows only.
+    #[serde(default)]
+    pub window_residuals: usize,
     /// Times the rescue mode raised its level.
     pub rescues: usize,
 }
@@ -96,6 +103,7 @@ impl Stats {
             newton_iterations: self.newton_iterations + o.newton_iterations,
             jacobians: self.jacobians + o.jacobians,
             residuals: self.residuals + o.residuals,
+            window_residuals: self.window_residuals + o.window_residuals,
             rescues: self.rescues + o.rescues,
         }
     }
@@ -175,6 +183,9 @@ pub struct Stepper {
     cand: Vec<f64>,
     pred: Vec<f64>,
     r_cand: Vec<f64>,
+    /// The residual of the full Newton step, kept while the line search
+    /// models the rows outside its window from it.
+    r_full: Vec<f64>,
     row_scale: Vec<f64>,
     r: Vec<f64>,
     delta: Vec<f64>,
@@ -228,6 +239,7 @@ impl Stepper {
             cand: x.clone(),
             pred: x.clone(),
             r_cand: vec![0.0; n],
+            r_full: vec![0.0; n],
             row_scale: vec![1.0; n],
             x,
             h_prev: 0.0,
@@ -456,31 +468,74 @@ impl Stepper {
             // usually accepted (unless the last update was damped); shorter
             // trials assemble residuals only (values only, no gradients:
             // ~2× cheaper). Either way the iterates are the same.
+            //
+            // Shorter trials assemble only a window of rows around where the
+            // full step raised the merit (the bed surface, in practice) and
+            // model the other rows along the line as r(λ) ≈ (1-λ) r(0) +
+            // λ² r(1), which has Newton's slope at λ = 0 and is exact at both
+            // ends. A trial accepted on that estimate is assembled in full
+            // (it is needed anyway) and re-tested; if the model was wrong
+            // there, the search goes on with full residuals.
             let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
             let mut jacobian_at_cand = false;
+            let mut window: Option<std::ops::Range<usize>> = None;
             for trial in 0..LINE_SEARCH_HALVINGS {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + lambda * self.delta[k];
                 }
                 jacobian_at_cand = trial == 0 && !last_damped;
-                if jacobian_at_cand {
-                    self.assemble_candidate();
-                } else {
-                    self.disc.assemble(
+                let m = if let Some(rows) = window.clone() {
+                    self.disc.assemble_rows(
                         &self.cand,
                         &self.bdf,
                         &mut self.ws,
                         &mut self.r_cand,
                         &mut NoJacobian,
+                        rows.clone(),
                     );
-                    self.stats.residuals += 1;
-                }
-                let m = merit(&self.r_cand, &self.row_scale);
-                if m.is_finite() && m <= (1.0 - 1e-4 * lambda) * merit0 {
-                    accepted = true;
-                    break;
-                }
+                    self.stats.window_residuals += 1;
+                    let estimate = self.windowed_merit(&rows, lambda);
+                    if estimate.is_finite() && estimate <= (1.0 - 1e-4 * lambda) * merit0 {
+                        // Confirm with the full residual (and Jacobian).
+                        self.assemble_candidate();
+                        jacobian_at_cand = true;
+                        let m = merit(&self.r_cand, &self.row_scale);
+                        if m <= (1.0 - 1e-4 * lambda) * merit0 {
+                            accepted = true;
+                            break;
+                        }
+                        window = None;
+                        m
+                    } else {
+                        estimate
+                    }
+                } else {
+                    if jacobian_at_cand {
+                        self.assemble_candidate();
+                    } else {
+                        self.disc.assemble(
+                            &self.cand,
+                            &self.bdf,
+                            &mut self.ws,
+                            &mut self.r_cand,
+                            &mut NoJacobian,
+                        );
+                        self.stats.residuals += 1;
+                    }
+                    let m = merit(&self.r_cand, &self.row_scale);
+                    if m.is_finite() && m <= (1.0 - 1e-4 * lambda) * merit0 {
+                        accepted = true;
+                        break;
+                    }
+                    if trial == 0 && m.is_finite() {
+                        window = self.merit_window();
+                        if window.is_some() {
+                            self.r_full.copy_from_slice(&self.r_cand);
+                        }
+                    }
+                    m
+                };
                 if m.is_finite() && best.is_none_or(|(_, bm)| m < bm) {
                     best = Some((lambda, m));
                 } else if best.is_some_and(|(_, bm)| bm < merit0) {
@@ -512,6 +567,54 @@ impl Stepper {
              at {ratio:.2e} × its tolerance",
             self.opts.newton_max_iter
         ))
+    }
+
+    /// The rows of cells where the full Newton step raised the merit, if
+    /// they are few: the smallest range holding every cell whose increase
+    /// is at least 1 % of the largest, widened by two cells.
+    fn merit_window(&self) -> Option<std::ops::Range<usize>> {
+        let l = self.disc.layout;
+        let per_row = l.nx * NV;
+        let rows = self.r.len() / per_row;
+        let rise = |j: usize| -> f64 {
+            (j * per_row..(j + 1) * per_row)
+                .map(|k| {
+                    let (a, b) = (
+                        self.r_cand[k] * self.row_scale[k],
+                        self.r[k] * self.row_scale[k],
+                    );
+                    a * a - b * b
+                })
+                .sum()
+        };
+        let rises: Vec<f64> = (0..rows).map(rise).collect();
+        let top = rises.iter().cloned().fold(0.0, f64::max);
+        if top <= 0.0 {
+            return None;
+        }
+        let hot = |j: &usize| rises[*j] >= 0.01 * top;
+        let first = (0..rows).find(hot)?;
+        let last = (0..rows).rev().find(hot)?;
+        let range = first.saturating_sub(2)..(last + 3).min(rows);
+        (range.len() <= WINDOW_MAX_ROWS.min(rows / 4)).then_some(range)
+    }
+
+    /// The merit at `cand` = trial + λ δ from the window rows of `r_cand`
+    /// and, outside them, r(λ) ≈ (1-λ) r(0) + λ² r(1).
+    fn windowed_merit(&self, rows: &std::ops::Range<usize>, lambda: f64) -> f64 {
+        let per_row = self.disc.layout.nx * NV;
+        let inside = rows.start * per_row..rows.end * per_row;
+        let mut sum = 0.0;
+        for k in 0..self.r.len() {
+            let v = if inside.contains(&k) {
+                self.r_cand[k]
+            } else {
+                (1.0 - lambda) * self.r[k] + lambda * lambda * self.r_full[k]
+            };
+            let a = v * self.row_scale[k];
+            sum += a * a;
+        }
+        sum.sqrt()
     }
 
     /// The unknown with the largest weighted Newton update: (field, i, j, ratio).
