@@ -322,9 +322,13 @@ impl<const M: usize> BlockBanded<M> {
         }
     }
 
-    /// Scales every row by 1 / its largest entry, then every column.
+    /// Scales every row by 1 / its largest entry, then every column. The
+    /// column maxima of the row-scaled matrix are gathered while the rows
+    /// are scaled (one pass over the band fewer than scaling first).
     fn equilibrate(&mut self) -> Result<(), LinearError> {
         let n = self.n;
+        // Column maxima, accumulated in `col_scale` and inverted at the end.
+        self.col_scale.fill(0.0);
         for j in 0..n {
             // Row maxima, elementwise over the columns of the row's blocks.
             let mut big = [0.0f64; M];
@@ -355,58 +359,57 @@ impl<const M: usize> BlockBanded<M> {
                 s[r] = 1.0 / big[r];
                 self.row_scale[j * M + r] = s[r];
             }
+            // Scale, and fold the scaled entries into the maxima of their
+            // columns: L_j holds block column j-1, D_j j, U_j j+1.
             for c in 0..M {
+                let (mut ml, mut md, mut mu) = (0.0f64, 0.0f64, 0.0f64);
                 for r in 0..M {
-                    self.diag[j][c][r] *= s[r];
-                    self.lower[j][c][r] *= s[r];
-                    self.upper[j][c][r] *= s[r];
+                    let d = self.diag[j][c][r] * s[r];
+                    let l = self.lower[j][c][r] * s[r];
+                    let u = self.upper[j][c][r] * s[r];
+                    self.diag[j][c][r] = d;
+                    self.lower[j][c][r] = l;
+                    self.upper[j][c][r] = u;
+                    md = fmax(md, d.abs());
+                    ml = fmax(ml, l.abs());
+                    mu = fmax(mu, u.abs());
+                }
+                let acc = &mut self.col_scale;
+                acc[j * M + c] = fmax(acc[j * M + c], md);
+                if j > 0 {
+                    acc[(j - 1) * M + c] = fmax(acc[(j - 1) * M + c], ml);
+                }
+                if j + 1 < n {
+                    acc[(j + 1) * M + c] = fmax(acc[(j + 1) * M + c], mu);
                 }
             }
-            for (blocks, mask) in [
-                (&mut self.lower2, self.lower2_cols[j]),
-                (&mut self.upper2, self.upper2_cols[j]),
+            // L2_j holds block column j-2, U2_j j+2.
+            for (blocks, mask, target) in [
+                (&mut self.lower2, self.lower2_cols[j], j.checked_sub(2)),
+                (&mut self.upper2, self.upper2_cols[j], Some(j + 2).filter(|&k| k < n)),
             ] {
                 for c in columns(mask) {
+                    let mut m = 0.0f64;
                     for r in 0..M {
-                        blocks[j][c][r] *= s[r];
+                        let v = blocks[j][c][r] * s[r];
+                        blocks[j][c][r] = v;
+                        m = fmax(m, v.abs());
+                    }
+                    if let Some(k) = target {
+                        let acc = &mut self.col_scale[k * M + c];
+                        *acc = fmax(*acc, m);
                     }
                 }
             }
         }
+        for v in self.col_scale.iter_mut() {
+            *v = if *v > 0.0 { 1.0 / *v } else { 1.0 };
+        }
         for j in 0..n {
             // The blocks holding block column j: D_j, L_{j+1}, U_{j-1}, and
             // the outer L2_{j+2}, U2_{j-2} where their column is non-zero.
-            let below = (j + 1 < n).then_some(j + 1);
-            let above = j.checked_sub(1);
-            let below2 = (j + 2 < n).then_some(j + 2);
-            let above2 = j.checked_sub(2);
-            // Column maxima: elementwise over the blocks, then over rows.
-            let mut acc = self.diag[j].map(|col| col.map(f64::abs));
-            let mut fold = |block: &Block<M>, cols: u32| {
-                for c in columns(cols) {
-                    for r in 0..M {
-                        acc[c][r] = fmax(acc[c][r], block[c][r].abs());
-                    }
-                }
-            };
-            if let Some(k) = below {
-                fold(&self.lower[k], all::<M>());
-            }
-            if let Some(k) = above {
-                fold(&self.upper[k], all::<M>());
-            }
-            if let Some(k) = below2 {
-                fold(&self.lower2[k], self.lower2_cols[k]);
-            }
-            if let Some(k) = above2 {
-                fold(&self.upper2[k], self.upper2_cols[k]);
-            }
             let mut s = [0.0f64; M];
-            for c in 0..M {
-                let big = acc[c].iter().fold(0.0, |m, &v| fmax(m, v));
-                s[c] = if big > 0.0 { 1.0 / big } else { 1.0 };
-                self.col_scale[j * M + c] = s[c];
-            }
+            s.copy_from_slice(&self.col_scale[j * M..(j + 1) * M]);
             let scale = |block: &mut Block<M>, cols: u32| {
                 for c in columns(cols) {
                     for r in 0..M {
@@ -415,17 +418,17 @@ impl<const M: usize> BlockBanded<M> {
                 }
             };
             scale(&mut self.diag[j], all::<M>());
-            if let Some(k) = below {
-                scale(&mut self.lower[k], all::<M>());
+            if j + 1 < n {
+                scale(&mut self.lower[j + 1], all::<M>());
             }
-            if let Some(k) = above {
-                scale(&mut self.upper[k], all::<M>());
+            if j > 0 {
+                scale(&mut self.upper[j - 1], all::<M>());
             }
-            if let Some(k) = below2 {
-                scale(&mut self.lower2[k], self.lower2_cols[k]);
+            if j + 2 < n {
+                scale(&mut self.lower2[j + 2], self.lower2_cols[j + 2]);
             }
-            if let Some(k) = above2 {
-                scale(&mut self.upper2[k], self.upper2_cols[k]);
+            if j > 1 {
+                scale(&mut self.upper2[j - 2], self.upper2_cols[j - 2]);
             }
         }
         for e in self.extra.iter_mut() {
