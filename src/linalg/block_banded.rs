@@ -386,7 +386,11 @@ impl<const M: usize> BlockBanded<M> {
             // L2_j holds block column j-2, U2_j j+2.
             for (blocks, mask, target) in [
                 (&mut self.lower2, self.lower2_cols[j], j.checked_sub(2)),
-                (&mut self.upper2, self.upper2_cols[j], Some(j + 2).filter(|&k| k < n)),
+                (
+                    &mut self.upper2,
+                    self.upper2_cols[j],
+                    Some(j + 2).filter(|&k| k < n),
+                ),
             ] {
                 for c in columns(mask) {
                     let mut m = 0.0f64;

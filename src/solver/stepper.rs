@@ -418,6 +418,8 @@ impl Stepper {
         // against 26 % after a full step), and its first trial assembles
         // the residual only.
         let mut last_damped = false;
+        // The window of the last update, if it was damped.
+        let mut last_window: Option<std::ops::Range<usize>> = None;
         for it in 0..self.opts.newton_max_iter {
             self.stats.newton_iterations += 1;
             for (d, r) in self.delta.iter_mut().zip(&self.r) {
@@ -473,13 +475,20 @@ impl Stepper {
             // full step raised the merit (the bed surface, in practice) and
             // model the other rows along the line as r(λ) ≈ (1-λ) r(0) +
             // λ² r(1), which has Newton's slope at λ = 0 and is exact at both
-            // ends. A trial accepted on that estimate is assembled in full
-            // (it is needed anyway) and re-tested; if the model was wrong
-            // there, the search goes on with full residuals.
+            // ends. After a damped update the full step's first trial uses
+            // the last update's window too, with r(λ) ≈ (1-λ) r(0) outside
+            // (there is no r(1) yet). A trial accepted on that estimate is
+            // assembled in full (it is needed anyway) and re-tested; if the
+            // model was wrong there, the search goes on with full residuals.
             let mut best: Option<(f64, f64)> = None;
             let mut accepted = false;
             let mut jacobian_at_cand = false;
             let mut window: Option<std::ops::Range<usize>> = None;
+            if let Some(rows) = last_window.take() {
+                window = Some(rows);
+                self.r_full.fill(0.0);
+            }
+            let mut hot = window.clone();
             for trial in 0..LINE_SEARCH_HALVINGS {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + lambda * self.delta[k];
@@ -530,6 +539,7 @@ impl Stepper {
                     }
                     if trial == 0 && m.is_finite() {
                         window = self.merit_window();
+                        hot = window.clone();
                         if window.is_some() {
                             self.r_full.copy_from_slice(&self.r_cand);
                         }
@@ -546,6 +556,7 @@ impl Stepper {
                 lambda *= 0.5;
             }
             last_damped = !accepted || lambda < 1.0;
+            last_window = if last_damped { hot } else { None };
             if accepted && !jacobian_at_cand {
                 self.assemble_candidate();
             }
@@ -600,7 +611,8 @@ impl Stepper {
     }
 
     /// The merit at `cand` = trial + λ δ from the window rows of `r_cand`
-    /// and, outside them, r(λ) ≈ (1-λ) r(0) + λ² r(1).
+    /// and, outside them, r(λ) ≈ (1-λ) r(0) + λ² r(1) (`r_full` = r(1), or
+    /// zero when the full step has not been assembled).
     fn windowed_merit(&self, rows: &std::ops::Range<usize>, lambda: f64) -> f64 {
         let per_row = self.disc.layout.nx * NV;
         let inside = rows.start * per_row..rows.end * per_row;
