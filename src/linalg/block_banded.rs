@@ -330,24 +330,27 @@ impl<const M: usize> BlockBanded<M> {
         // Column maxima, accumulated in `col_scale` and inverted at the end.
         self.col_scale.fill(0.0);
         for j in 0..n {
+            // Local references to the row's blocks, so that the loops below
+            // run over plain arrays (no bounds checks, vectorised).
+            let (dj, lj, uj) = (&mut self.diag[j], &mut self.lower[j], &mut self.upper[j]);
             // Row maxima, elementwise over the columns of the row's blocks.
             let mut big = [0.0f64; M];
             for c in 0..M {
                 for r in 0..M {
                     big[r] = max3(
                         big[r],
-                        self.diag[j][c][r].abs(),
-                        max3(0.0, self.lower[j][c][r].abs(), self.upper[j][c][r].abs()),
+                        dj[c][r].abs(),
+                        max3(0.0, lj[c][r].abs(), uj[c][r].abs()),
                     );
                 }
             }
-            for (blocks, mask) in [
-                (&self.lower2, self.lower2_cols[j]),
-                (&self.upper2, self.upper2_cols[j]),
+            for (block, mask) in [
+                (&self.lower2[j], self.lower2_cols[j]),
+                (&self.upper2[j], self.upper2_cols[j]),
             ] {
                 for c in columns(mask) {
                     for r in 0..M {
-                        big[r] = fmax(big[r], blocks[j][c][r].abs());
+                        big[r] = fmax(big[r], block[c][r].abs());
                     }
                 }
             }
@@ -357,23 +360,25 @@ impl<const M: usize> BlockBanded<M> {
             let mut s = [0.0f64; M];
             for r in 0..M {
                 s[r] = 1.0 / big[r];
-                self.row_scale[j * M + r] = s[r];
             }
+            self.row_scale[j * M..(j + 1) * M].copy_from_slice(&s);
             // Scale, and fold the scaled entries into the maxima of their
             // columns: L_j holds block column j-1, D_j j, U_j j+1.
             for c in 0..M {
-                let (mut ml, mut md, mut mu) = (0.0f64, 0.0f64, 0.0f64);
+                let (mut al, mut ad, mut au) = ([0.0f64; M], [0.0f64; M], [0.0f64; M]);
                 for r in 0..M {
-                    let d = self.diag[j][c][r] * s[r];
-                    let l = self.lower[j][c][r] * s[r];
-                    let u = self.upper[j][c][r] * s[r];
-                    self.diag[j][c][r] = d;
-                    self.lower[j][c][r] = l;
-                    self.upper[j][c][r] = u;
-                    md = fmax(md, d.abs());
-                    ml = fmax(ml, l.abs());
-                    mu = fmax(mu, u.abs());
+                    let d = dj[c][r] * s[r];
+                    let l = lj[c][r] * s[r];
+                    let u = uj[c][r] * s[r];
+                    dj[c][r] = d;
+                    lj[c][r] = l;
+                    uj[c][r] = u;
+                    ad[r] = d.abs();
+                    al[r] = l.abs();
+                    au[r] = u.abs();
                 }
+                let top = |a: &[f64; M]| a.iter().fold(0.0, |m, &v| fmax(m, v));
+                let (ml, md, mu) = (top(&al), top(&ad), top(&au));
                 let acc = &mut self.col_scale;
                 acc[j * M + c] = fmax(acc[j * M + c], md);
                 if j > 0 {
