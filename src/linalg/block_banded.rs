@@ -101,10 +101,10 @@ fn mat_mul_sub<const M: usize>(a: &Block<M>, b: &Block<M>, c: &mut Block<M>) {
     }
 }
 
-/// A B.
+/// C = A B.
 #[inline(always)]
-fn mat_mul<const M: usize>(a: &Block<M>, b: &Block<M>) -> Block<M> {
-    let mut c = [[0.0; M]; M];
+fn mat_mul_into<const M: usize>(a: &Block<M>, b: &Block<M>, c: &mut Block<M>) {
+    *c = [[0.0; M]; M];
     for k in 0..M {
         for i in 0..M {
             let bik = b[k][i];
@@ -113,7 +113,6 @@ fn mat_mul<const M: usize>(a: &Block<M>, b: &Block<M>) -> Block<M> {
             }
         }
     }
-    c
 }
 
 /// A⁻¹ by Gauss–Jordan elimination with partial pivoting, in place (the
@@ -121,8 +120,15 @@ fn mat_mul<const M: usize>(a: &Block<M>, b: &Block<M>) -> Block<M> {
 /// `None` on an exactly zero (or non-finite) pivot. The blocks are
 /// equilibrated first, so the explicit inverse loses nothing that matters
 /// against LU solves.
+#[cfg(test)]
 fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
     let mut m = *a;
+    invert_in_place(&mut m).then_some(m)
+}
+
+/// [`invert`] in place: `m` ← m⁻¹; false (and `m` meaningless) on an
+/// exactly zero or non-finite pivot.
+fn invert_in_place<const M: usize>(m: &mut Block<M>) -> bool {
     let mut swaps = [0usize; M];
     for k in 0..M {
         let mut p = k;
@@ -134,7 +140,7 @@ fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
             }
         }
         if best == 0.0 || !best.is_finite() {
-            return None;
+            return false;
         }
         swaps[k] = p;
         if p != k {
@@ -166,7 +172,7 @@ fn invert<const M: usize>(a: &Block<M>) -> Option<Block<M>> {
             m.swap(k, swaps[k]);
         }
     }
-    Some(m)
+    true
 }
 
 /// The larger of two magnitudes, as a plain comparison (vectorises, unlike
@@ -453,28 +459,31 @@ impl<const M: usize> BlockBanded<M> {
     fn factor(&mut self) -> Result<(), LinearError> {
         let n = self.n;
         for j in 0..n {
+            // The blocks are borrowed field by field (disjoint), not copied.
             if j > 1 && self.lower2_cols[j] != 0 {
-                let (l2, cols) = (self.lower2[j], self.lower2_cols[j]);
-                let (xp, zp) = (self.x[j - 2], self.z[j - 2]);
-                mat_mul_sub_sparse(&l2, cols, &xp, all::<M>(), &mut self.lower[j]);
-                mat_mul_sub_sparse(&l2, cols, &zp, self.upper2_cols[j - 2], &mut self.diag[j]);
+                let (l2, cols) = (&self.lower2[j], self.lower2_cols[j]);
+                let (xp, zp) = (&self.x[j - 2], &self.z[j - 2]);
+                mat_mul_sub_sparse(l2, cols, xp, all::<M>(), &mut self.lower[j]);
+                mat_mul_sub_sparse(l2, cols, zp, self.upper2_cols[j - 2], &mut self.diag[j]);
             }
             if j > 0 {
-                let (l, xp, zp) = (self.lower[j], self.x[j - 1], self.z[j - 1]);
-                mat_mul_sub(&l, &xp, &mut self.diag[j]);
+                let (l, xp, zp) = (&self.lower[j], &self.x[j - 1], &self.z[j - 1]);
+                mat_mul_sub(l, xp, &mut self.diag[j]);
                 if j + 1 < n {
                     mat_mul_sub_sparse(
-                        &l,
+                        l,
                         all::<M>(),
-                        &zp,
+                        zp,
                         self.upper2_cols[j - 1],
                         &mut self.upper[j],
                     );
                 }
             }
-            self.diag[j] = invert(&self.diag[j]).ok_or(LinearError::SingularBlock { block: j })?;
+            if !invert_in_place(&mut self.diag[j]) {
+                return Err(LinearError::SingularBlock { block: j });
+            }
             if j + 1 < n {
-                self.x[j] = mat_mul(&self.diag[j], &self.upper[j]);
+                mat_mul_into(&self.diag[j], &self.upper[j], &mut self.x[j]);
             }
             for c in columns(self.upper2_cols[j]) {
                 let mut col = [0.0; M];
