@@ -326,6 +326,10 @@ pub struct SolverCase {
     /// Newton stops when the weighted RMS update is below this fraction of
     /// the local-error tolerance.
     pub newton_fraction: f64,
+    /// Within a step attempt, keep the factored Jacobian of the grain-free
+    /// rows above the bed after the first Newton iteration (they are
+    /// linear there; docs/NUMERICS.md §4). Off: every row every iteration.
+    pub reuse_clear_fluid: bool,
 }
 
 impl Default for SolverCase {
@@ -337,6 +341,7 @@ impl Default for SolverCase {
             dt_min: 1e-9,
             newton_max_iter: 20,
             newton_fraction: 0.01,
+            reuse_clear_fluid: true,
         }
     }
 }

@@ -343,9 +343,10 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     let wall = start.elapsed().as_secs_f64();
     let total = outcome.stats.plus(&outcome.initial.settle_stats);
     let steps = total.steps;
-    let (newton, jacobians, residuals, windows) = (
+    let (newton, jacobians, partial, residuals, windows) = (
         total.newton_iterations,
         total.jacobians,
+        total.partial_jacobians,
         total.residuals,
         total.window_residuals,
     );
@@ -356,7 +357,7 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     );
     println!(
         "wall {wall:.3} s; steps {steps} ({} settling), {rejected} rejected; \
-         Newton iterations {newton}; Jacobians {jacobians}, residuals {residuals} \
+         Newton iterations {newton}; Jacobians {jacobians} ({partial} partial), residuals {residuals} \
          (+{windows} windowed); \
          {:.0} ns per cell-step; {:.0} ns per cell-Newton-iteration",
         outcome.initial.settle_steps,

@@ -179,6 +179,9 @@ pub struct Summary {
     pub residuals: usize,
     /// Line-search trials assembled over a window of rows only.
     pub window_residuals: usize,
+    /// Of `jacobians`, those assembled below the kept clear-fluid rows only
+    /// (`solver.reuse_clear_fluid`).
+    pub partial_jacobians: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
     pub wall_seconds: f64,
@@ -247,6 +250,7 @@ impl Summary {
             jacobians: out.stats.jacobians,
             residuals: out.stats.residuals,
             window_residuals: out.stats.window_residuals,
+            partial_jacobians: out.stats.partial_jacobians,
             rescues: out.stats.rescues,
             wall_seconds,
             time_scale: sim.scales.time,

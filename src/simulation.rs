@@ -211,6 +211,7 @@ impl Simulation {
             dt_min: s.dt_min,
             newton_max_iter: s.newton_max_iter,
             newton_fraction: s.newton_fraction,
+            reuse_clear_fluid: s.reuse_clear_fluid,
             ..StepperOptions::default()
         }
     }

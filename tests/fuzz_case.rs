@@ -52,6 +52,7 @@ const KEYS: &[&str] = &[
     "solver.dt_min",
     "solver.newton_max_iter",
     "solver.newton_fraction",
+    "solver.reuse_clear_fluid",
     "physics",
     "bed",
     "physics.slope",

@@ -336,3 +336,41 @@ fn negative_ghost_content_does_not_gather_at_the_top_wall() {
     let worst = settled.phi[top..].iter().copied().fold(0.0, f64::min);
     assert!(worst > -1e-7, "top cells hold φ down to {worst:e}");
 }
+
+/// Keeping the factors of the grain-free rows through an attempt's Newton
+/// iterations (an inexact Newton step, exact where those rows are linear)
+/// gives the same solution as re-factoring every row, to well within the
+/// local-error tolerance (1e-4).
+#[test]
+fn kept_clear_fluid_factors_change_nothing_beyond_the_tolerance() {
+    let base = ["bed.phi0=0.562", "time.end=20", "mesh.cells_y=125"];
+    let with = |flag: &str| {
+        let mut sets = base.to_vec();
+        sets.push(flag);
+        run(&sets).1
+    };
+    let (on, off) = (
+        with("solver.reuse_clear_fluid=true"),
+        with("solver.reuse_clear_fluid=false"),
+    );
+    assert!(on.stats.partial_jacobians > on.stats.jacobians / 2);
+    assert_eq!(off.stats.partial_jacobians, 0);
+    let peak = |o: &Outcome| o.samples.iter().map(|s| s.u_surf).fold(0.0, f64::max);
+    let p_max = |o: &Outcome| {
+        o.samples
+            .iter()
+            .map(|s| s.p_bottom)
+            .fold(f64::MIN, f64::max)
+    };
+    let last = |o: &Outcome| *o.samples.last().unwrap();
+    for (what, a, b) in [
+        ("u_surf peak", peak(&on), peak(&off)),
+        ("p_bottom max", p_max(&on), p_max(&off)),
+        ("u_surf at 20 s", last(&on).u_surf, last(&off).u_surf),
+        ("p_bottom at 20 s", last(&on).p_bottom, last(&off).p_bottom),
+    ] {
+        let rel = ((a - b) / b).abs();
+        eprintln!("{what}: {a:e} vs {b:e} ({rel:.1e})");
+        assert!(rel < 1e-3, "{what}: {a:e} with kept factors, {b:e} without");
+    }
+}

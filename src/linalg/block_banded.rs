@@ -21,6 +21,14 @@
 //! (T + E) T⁻¹ = I + E T⁻¹, so an iteration costs one application of T⁻¹
 //! and a product with the few extra entries E.
 //! Blocks have a compile-time size so that the inner loops unroll.
+//!
+//! The rows are stored and eliminated in *reverse* order (internal row
+//! i = n-1-j holds physical block row j): elimination runs from the top of
+//! the column down, so the factors of the top rows do not depend on the
+//! rows below them. That is what [`BlockBanded::freeze_rows_from`] uses:
+//! the rows of clear fluid above a bed are linear, and within one Newton
+//! solve their factors can be kept while only the rows below are assembled
+//! and factored again (docs/NUMERICS.md §4).
 
 use super::LinearError;
 use crate::solver::lin::Sink;
@@ -45,11 +53,21 @@ pub struct BlockBanded<const M: usize> {
     /// (`diag` then holds D'_j⁻¹, `lower` the reduced L'_j).
     x: Vec<Block<M>>,
     z: Vec<Block<M>>,
-    row_scale: Vec<f64>,
+    row_scale_internal: Vec<f64>,
     col_scale: Vec<f64>,
     gmres: Gmres,
     /// GMRES iterations of the last solve.
     pub last_iterations: usize,
+    /// Internal rows `0..frozen` keep the factors of an earlier
+    /// factorisation: `add` drops their entries, `clear` keeps them, and
+    /// `solve` equilibrates and factors only the rows after them.
+    frozen: usize,
+    /// Whether the rows hold the factors of a successful factorisation.
+    factored: bool,
+    /// `row_scale_internal` in physical order (for the caller's merit).
+    row_scale_physical: Vec<f64>,
+    /// The right-hand side in internal order.
+    work: Vec<f64>,
 }
 
 /// Krylov workspace.
@@ -252,7 +270,7 @@ impl<const M: usize> BlockBanded<M> {
             extra: Vec::new(),
             x: blocks(),
             z: blocks(),
-            row_scale: vec![0.0; n * M],
+            row_scale_internal: vec![0.0; n * M],
             col_scale: vec![0.0; n * M],
             gmres: Gmres {
                 basis: (0..=GMRES_MAX).map(|_| vec![0.0; n * M]).collect(),
@@ -261,15 +279,20 @@ impl<const M: usize> BlockBanded<M> {
                 r: vec![0.0; n * M],
             },
             last_iterations: 0,
+            frozen: 0,
+            factored: false,
+            row_scale_physical: vec![0.0; n * M],
+            work: vec![0.0; n * M],
         }
     }
 
+    /// Clears the matrix for a new assembly (the rows that are not frozen).
     pub fn clear(&mut self) {
-        for b in self
-            .lower
+        let f = self.frozen;
+        for b in self.lower[f..]
             .iter_mut()
-            .chain(self.diag.iter_mut())
-            .chain(self.upper.iter_mut())
+            .chain(self.diag[f..].iter_mut())
+            .chain(self.upper[f..].iter_mut())
         {
             *b = [[0.0; M]; M];
         }
@@ -277,7 +300,7 @@ impl<const M: usize> BlockBanded<M> {
             (&mut self.lower2, &mut self.lower2_cols),
             (&mut self.upper2, &mut self.upper2_cols),
         ] {
-            for (b, m) in blocks.iter_mut().zip(masks.iter_mut()) {
+            for (b, m) in blocks[f..].iter_mut().zip(masks[f..].iter_mut()) {
                 for c in columns(*m) {
                     b[c] = [0.0; M];
                 }
@@ -285,11 +308,48 @@ impl<const M: usize> BlockBanded<M> {
             }
         }
         self.extra.clear();
+        if f == 0 {
+            self.factored = false;
+        }
+    }
+
+    /// Keeps the factors of physical block rows `from..n` for the following
+    /// assemblies and solves, until [`BlockBanded::unfreeze`]: their
+    /// entries are no longer assembled and the rows are not factored again;
+    /// only rows `0..from` are. The solves then use the Jacobian of those
+    /// rows as it was at the last full factorisation, an inexact Newton
+    /// step that is exact where those rows are linear. Returns whether the
+    /// rows were frozen: only the factors of a successful solve without
+    /// entries beyond the band can be kept.
+    pub fn freeze_rows_from(&mut self, from: usize) -> bool {
+        if !self.factored || !self.extra.is_empty() || from >= self.n || self.frozen > 0 {
+            return false;
+        }
+        self.frozen = self.n - from;
+        true
+    }
+
+    /// Assemble and factor every row again from the next `clear` on.
+    pub fn unfreeze(&mut self) {
+        self.frozen = 0;
+    }
+
+    /// Physical block rows whose factors are kept (0: none).
+    pub fn frozen_rows(&self) -> usize {
+        self.frozen
     }
 
     /// Row equilibration factors of the last solve (1 / largest entry).
     pub fn row_scale(&self) -> &[f64] {
-        &self.row_scale
+        &self.row_scale_physical
+    }
+
+    /// Copies `v` (physical order) into `out` in internal (reversed) order of
+    /// block rows, or back: the permutation is its own inverse.
+    fn reverse_blocks(v: &[f64], out: &mut [f64]) {
+        for (a, b) in v.chunks_exact(M).zip(out.chunks_exact_mut(M).rev()) {
+            b.copy_from_slice(a);
+        }
     }
 
     /// Number of assembled entries beyond two block rows.
@@ -304,8 +364,11 @@ impl<const M: usize> BlockBanded<M> {
     }
 
     /// y = J x with the matrix as assembled (call before `solve`).
-    pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
-        let part = |j: usize| segment::<M>(x, j);
+    pub fn multiply(&self, x_physical: &[f64], y_physical: &mut [f64]) {
+        let mut x = vec![0.0; x_physical.len()];
+        Self::reverse_blocks(x_physical, &mut x);
+        let mut y = vec![0.0; y_physical.len()];
+        let part = |j: usize| segment::<M>(&x, j);
         for j in 0..self.n {
             let mut s = [0.0; M];
             mat_vec_add(&self.diag[j], &part(j), &mut s);
@@ -326,16 +389,30 @@ impl<const M: usize> BlockBanded<M> {
         for &(r, c, v) in &self.extra {
             y[r] += v * x[c];
         }
+        Self::reverse_blocks(&y, y_physical);
     }
 
     /// Scales every row by 1 / its largest entry, then every column. The
     /// column maxima of the row-scaled matrix are gathered while the rows
     /// are scaled (one pass over the band fewer than scaling first).
+    ///
+    /// With frozen rows only the rows after them are scaled; the columns
+    /// the frozen factors reach (up to two block columns past them) keep
+    /// their scale, the others get the maxima of the rows after the
+    /// frozen ones (the only rows that reach them).
     fn equilibrate(&mut self) -> Result<(), LinearError> {
         let n = self.n;
+        let f = self.frozen;
+        // Block columns `keep..` are scaled afresh.
+        let keep = if f == 0 { 0 } else { (f + 2).min(n) };
         // Column maxima, accumulated in `col_scale` and inverted at the end.
-        self.col_scale.fill(0.0);
-        for j in 0..n {
+        self.col_scale[keep * M..].fill(0.0);
+        let fold = |acc: &mut [f64], k: usize, c: usize, m: f64| {
+            if k >= keep {
+                acc[k * M + c] = fmax(acc[k * M + c], m);
+            }
+        };
+        for j in f..n {
             // Local references to the row's blocks, so that the loops below
             // run over plain arrays (no bounds checks, vectorised).
             let (dj, lj, uj) = (&mut self.diag[j], &mut self.lower[j], &mut self.upper[j]);
@@ -361,13 +438,13 @@ impl<const M: usize> BlockBanded<M> {
                 }
             }
             if big.contains(&0.0) {
-                return Err(LinearError::SingularBlock { block: j });
+                return Err(LinearError::SingularBlock { block: n - 1 - j });
             }
             let mut s = [0.0f64; M];
             for r in 0..M {
                 s[r] = 1.0 / big[r];
             }
-            self.row_scale[j * M..(j + 1) * M].copy_from_slice(&s);
+            self.row_scale_internal[j * M..(j + 1) * M].copy_from_slice(&s);
             // Scale, and fold the scaled entries into the maxima of their
             // columns: L_j holds block column j-1, D_j j, U_j j+1.
             for c in 0..M {
@@ -384,14 +461,13 @@ impl<const M: usize> BlockBanded<M> {
                     au[r] = u.abs();
                 }
                 let top = |a: &[f64; M]| a.iter().fold(0.0, |m, &v| fmax(m, v));
-                let (ml, md, mu) = (top(&al), top(&ad), top(&au));
                 let acc = &mut self.col_scale;
-                acc[j * M + c] = fmax(acc[j * M + c], md);
+                fold(acc, j, c, top(&ad));
                 if j > 0 {
-                    acc[(j - 1) * M + c] = fmax(acc[(j - 1) * M + c], ml);
+                    fold(acc, j - 1, c, top(&al));
                 }
                 if j + 1 < n {
-                    acc[(j + 1) * M + c] = fmax(acc[(j + 1) * M + c], mu);
+                    fold(acc, j + 1, c, top(&au));
                 }
             }
             // L2_j holds block column j-2, U2_j j+2.
@@ -411,44 +487,44 @@ impl<const M: usize> BlockBanded<M> {
                         m = fmax(m, v.abs());
                     }
                     if let Some(k) = target {
-                        let acc = &mut self.col_scale[k * M + c];
-                        *acc = fmax(*acc, m);
+                        fold(&mut self.col_scale, k, c, m);
                     }
                 }
             }
         }
-        for v in self.col_scale.iter_mut() {
+        for v in self.col_scale[keep * M..].iter_mut() {
             *v = if *v > 0.0 { 1.0 / *v } else { 1.0 };
         }
-        for j in 0..n {
-            // The blocks holding block column j: D_j, L_{j+1}, U_{j-1}, and
-            // the outer L2_{j+2}, U2_{j-2} where their column is non-zero.
-            let mut s = [0.0f64; M];
-            s.copy_from_slice(&self.col_scale[j * M..(j + 1) * M]);
-            let scale = |block: &mut Block<M>, cols: u32| {
-                for c in columns(cols) {
-                    for r in 0..M {
-                        block[c][r] *= s[c];
-                    }
+        // Column scaling, row by row: each block of row j by the scales of
+        // the block column it holds.
+        let cs = &self.col_scale;
+        let scale = |block: &mut Block<M>, k: usize, cols: u32| {
+            let s = &cs[k * M..(k + 1) * M];
+            for c in columns(cols) {
+                for r in 0..M {
+                    block[c][r] *= s[c];
                 }
-            };
-            scale(&mut self.diag[j], all::<M>());
-            if j + 1 < n {
-                scale(&mut self.lower[j + 1], all::<M>());
             }
+        };
+        for j in f..n {
+            scale(&mut self.diag[j], j, all::<M>());
             if j > 0 {
-                scale(&mut self.upper[j - 1], all::<M>());
+                scale(&mut self.lower[j], j - 1, all::<M>());
             }
-            if j + 2 < n {
-                scale(&mut self.lower2[j + 2], self.lower2_cols[j + 2]);
+            if j + 1 < n {
+                scale(&mut self.upper[j], j + 1, all::<M>());
             }
             if j > 1 {
-                scale(&mut self.upper2[j - 2], self.upper2_cols[j - 2]);
+                scale(&mut self.lower2[j], j - 2, self.lower2_cols[j]);
+            }
+            if j + 2 < n {
+                scale(&mut self.upper2[j], j + 2, self.upper2_cols[j]);
             }
         }
         for e in self.extra.iter_mut() {
-            e.2 *= self.row_scale[e.0] * self.col_scale[e.1];
+            e.2 *= self.row_scale_internal[e.0] * self.col_scale[e.1];
         }
+        Self::reverse_blocks(&self.row_scale_internal, &mut self.row_scale_physical);
         Ok(())
     }
 
@@ -458,7 +534,8 @@ impl<const M: usize> BlockBanded<M> {
     /// `diag[j]` ← D'_j⁻¹, X_j = D'_j⁻¹ U'_j, Z_j = D'_j⁻¹ U2_j.
     fn factor(&mut self) -> Result<(), LinearError> {
         let n = self.n;
-        for j in 0..n {
+        self.factored = false;
+        for j in self.frozen..n {
             // The blocks are borrowed field by field (disjoint), not copied.
             if j > 1 && self.lower2_cols[j] != 0 {
                 let (l2, cols) = (&self.lower2[j], self.lower2_cols[j]);
@@ -480,7 +557,7 @@ impl<const M: usize> BlockBanded<M> {
                 }
             }
             if !invert_in_place(&mut self.diag[j]) {
-                return Err(LinearError::SingularBlock { block: j });
+                return Err(LinearError::SingularBlock { block: n - 1 - j });
             }
             if j + 1 < n {
                 mat_mul_into(&self.diag[j], &self.upper[j], &mut self.x[j]);
@@ -491,6 +568,7 @@ impl<const M: usize> BlockBanded<M> {
                 self.z[j][c] = col;
             }
         }
+        self.factored = true;
         Ok(())
     }
 
@@ -540,16 +618,25 @@ impl<const M: usize> BlockBanded<M> {
     /// Solves J x = b in place. Consumes the assembled matrix: assemble again
     /// before the next solve.
     pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
+        let mut w = std::mem::take(&mut self.work);
+        Self::reverse_blocks(b, &mut w);
+        let result = self.solve_internal(&mut w);
+        Self::reverse_blocks(&w, b);
+        self.work = w;
+        result
+    }
+
+    /// [`BlockBanded::solve`] in internal order.
+    fn solve_internal(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
         self.equilibrate()?;
-        for (bi, s) in b.iter_mut().zip(&self.row_scale) {
+        for (bi, s) in b.iter_mut().zip(&self.row_scale_internal) {
             *bi *= s;
         }
+        self.factor()?;
         if self.extra.is_empty() {
-            self.factor()?;
             self.precondition(b);
             self.last_iterations = 0;
         } else {
-            self.factor()?;
             self.last_iterations = self.gmres(b)?;
         }
         for (bi, s) in b.iter_mut().zip(&self.col_scale) {
@@ -671,8 +758,12 @@ impl<const M: usize> Sink for BlockBanded<M> {
     #[inline(always)]
     fn add(&mut self, row: usize, col: u32, value: f64) {
         let col = col as usize;
-        let (br, bc) = (row / M, col / M);
+        // Internal (reversed) block rows and columns.
+        let (br, bc) = (self.n - 1 - row / M, self.n - 1 - col / M);
         let (r, c) = (row % M, col % M);
+        if br < self.frozen {
+            return;
+        }
         if bc == br {
             self.diag[br][c][r] += value;
         } else if bc + 1 == br {
@@ -686,7 +777,7 @@ impl<const M: usize> Sink for BlockBanded<M> {
             self.upper2[br][c][r] += value;
             self.upper2_cols[br] |= 1 << c;
         } else {
-            self.extra.push((row, col, value));
+            self.extra.push((br * M + r, bc * M + c, value));
         }
     }
 }
@@ -790,29 +881,109 @@ mod tests {
         assert!(invert(&zero_column).is_none());
     }
 
-    /// A system with couplings two block rows away (exactly factored) and,
-    /// with `far`, three rows away (left to GMRES).
-    fn banded_system(far: bool) -> (BlockBanded<3>, Vec<f64>) {
+    /// The entries (row, column, value) of a system with couplings two
+    /// block rows away (exactly factored) and, with `far`, three rows away
+    /// (left to GMRES), with diagonal shift `shift`.
+    fn banded_entries(far: bool, shift: f64) -> Vec<(usize, u32, f64)> {
         const M: usize = 3;
         let n = 30;
-        let mut a = BlockBanded::<M>::new(n);
+        let mut e = Vec::new();
         for k in 0..n * M {
-            a.add(k, k as u32, 4.0 + (k % 5) as f64);
+            e.push((k, k as u32, 4.0 + shift + (k % 5) as f64));
             if k + M < n * M {
-                a.add(k, (k + M) as u32, -1.0);
-                a.add(k + M, k as u32, -1.5);
+                e.push((k, (k + M) as u32, -1.0));
+                e.push((k + M, k as u32, -1.5 + 0.1 * shift));
             }
             // Two-row couplings in one column of the outer blocks.
             if k + 2 * M < n * M && k % M == 1 {
-                a.add(k, (k + 2 * M) as u32, 0.7);
-                a.add(k + 2 * M, (k + 1) as u32, -0.4);
+                e.push((k, (k + 2 * M) as u32, 0.7));
+                e.push((k + 2 * M, (k + 1) as u32, -0.4 - 0.1 * shift));
             }
             if far && k + 3 * M < n * M && k % 7 == 0 {
-                a.add(k, (k + 3 * M) as u32, 0.3);
+                e.push((k, (k + 3 * M) as u32, 0.3));
             }
         }
-        let x: Vec<f64> = (0..n * M).map(|k| 1.0 + (k as f64).cos()).collect();
+        e
+    }
+
+    fn banded_system(far: bool) -> (BlockBanded<3>, Vec<f64>) {
+        let mut a = BlockBanded::<3>::new(30);
+        for (r, c, v) in banded_entries(far, 0.0) {
+            a.add(r, c, v);
+        }
+        let x: Vec<f64> = (0..a.n * 3).map(|k| 1.0 + (k as f64).cos()).collect();
         (a, x)
+    }
+
+    /// With rows `from..` frozen, a solve after re-assembling a changed
+    /// matrix solves the hybrid system: the new rows below `from`, the rows
+    /// of the last full factorisation from `from` on.
+    #[test]
+    fn frozen_rows_keep_their_factors() {
+        const M: usize = 3;
+        let (mut a, x) = banded_system(false);
+        let mut b = vec![0.0; x.len()];
+        assert!(!a.freeze_rows_from(10), "nothing factored yet");
+        a.multiply(&x, &mut b);
+        a.solve(&mut b).unwrap();
+        let from = 12;
+        assert!(a.freeze_rows_from(from));
+        assert_eq!(a.frozen_rows(), 30 - from);
+        // Re-assemble a different matrix: the frozen rows drop their part.
+        a.clear();
+        for (r, c, v) in banded_entries(false, 1.5) {
+            a.add(r, c, v);
+        }
+        let rhs: Vec<f64> = (0..x.len()).map(|k| (0.3 * k as f64).sin()).collect();
+        let mut sol = rhs.clone();
+        a.solve(&mut sol).unwrap();
+        // The hybrid matrix, assembled in full.
+        let mut h = BlockBanded::<M>::new(30);
+        for (r, c, v) in banded_entries(false, 1.5) {
+            if r / M < from {
+                h.add(r, c, v);
+            }
+        }
+        for (r, c, v) in banded_entries(false, 0.0) {
+            if r / M >= from {
+                h.add(r, c, v);
+            }
+        }
+        let mut back = vec![0.0; x.len()];
+        h.multiply(&sol, &mut back);
+        let err = back
+            .iter()
+            .zip(&rhs)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "hybrid residual {err:e}");
+        // The new matrix itself is not what was solved.
+        let mut new = BlockBanded::<M>::new(30);
+        for (r, c, v) in banded_entries(false, 1.5) {
+            new.add(r, c, v);
+        }
+        new.multiply(&sol, &mut back);
+        let off = back
+            .iter()
+            .zip(&rhs)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(off > 1e-3, "frozen rows were re-factored ({off:e})");
+        // Unfrozen, the next assembly is factored in full again.
+        a.unfreeze();
+        a.clear();
+        for (r, c, v) in banded_entries(false, 1.5) {
+            a.add(r, c, v);
+        }
+        let mut full = rhs.clone();
+        a.solve(&mut full).unwrap();
+        new.multiply(&full, &mut back);
+        let err = back
+            .iter()
+            .zip(&rhs)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "full residual {err:e}");
     }
 
     #[test]

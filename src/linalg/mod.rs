@@ -49,6 +49,23 @@ impl LinearSolver {
         }
     }
 
+    /// Keeps the factors of block rows `from..` of a column for the next
+    /// solves ([`BlockBanded::freeze_rows_from`]); false (nothing kept) for
+    /// a sparse system or when the last solve left no factors to keep.
+    pub fn freeze_rows_from(&mut self, from: usize) -> bool {
+        match self {
+            LinearSolver::Column(s) => s.freeze_rows_from(from),
+            LinearSolver::Sparse(_) => false,
+        }
+    }
+
+    /// Assembles and factors every row again from the next `clear` on.
+    pub fn unfreeze(&mut self) {
+        if let LinearSolver::Column(s) = self {
+            s.unfreeze();
+        }
+    }
+
     /// Row equilibration factors of the last solve.
     pub fn row_scale(&self) -> &[f64] {
         match self {

@@ -35,6 +35,9 @@ pub struct StepperOptions {
     pub dt_initial: f64,
     /// Largest growth ratio h_{n+1}/h_n (BDF2 is zero-stable below 1+√2).
     pub max_ratio: f64,
+    /// Keep the factors of the grain-free rows above a bed through an
+    /// attempt's Newton iterations (column grids only).
+    pub reuse_clear_fluid: bool,
 }
 
 impl Default for StepperOptions {
@@ -48,9 +51,18 @@ impl Default for StepperOptions {
             dt_max: 2.0,
             dt_initial: 1e-4,
             max_ratio: 2.0,
+            reuse_clear_fluid: true,
         }
     }
 }
+
+/// A row of cells is grain-free when |φ| is below this in all of its cells
+/// and in every row above it (the ghost suspension above a settled bed
+/// decays from 1e-5 to round-off, ~1e-25, within a few cells).
+const EMPTY_PHI: f64 = 1e-10;
+/// Grain-free rows just above the last row with grains that are still
+/// assembled and factored at every Newton iteration.
+const EMPTY_ROWS_ACTIVE: usize = 2;
 
 /// Pressure scale of the φ_pl error weight [Pa].
 const PRESSURE_SCALE: f64 = 1.0;
@@ -89,6 +101,9 @@ pub struct Stats {
     /// Line-search trials assembled over a window of rows only.
     #[serde(default)]
     pub window_residuals: usize,
+    /// Of `jacobians`, those assembled below kept clear-fluid rows only.
+    #[serde(default)]
+    pub partial_jacobians: usize,
     /// Times the rescue mode raised its level.
     pub rescues: usize,
 }
@@ -104,6 +119,7 @@ impl Stats {
             jacobians: self.jacobians + o.jacobians,
             residuals: self.residuals + o.residuals,
             window_residuals: self.window_residuals + o.window_residuals,
+            partial_jacobians: self.partial_jacobians + o.partial_jacobians,
             rescues: self.rescues + o.rescues,
         }
     }
@@ -188,6 +204,8 @@ pub struct Stepper {
     r_full: Vec<f64>,
     row_scale: Vec<f64>,
     r: Vec<f64>,
+    /// Scratch residual for the rows whose factors are kept.
+    r_part: Vec<f64>,
     delta: Vec<f64>,
     weights: Vec<f64>,
     error_mask: Vec<bool>,
@@ -251,6 +269,7 @@ impl Stepper {
                 hist: vec![0.0; n],
             },
             r: vec![0.0; n],
+            r_part: vec![0.0; n],
             delta: vec![0.0; n],
             weights: vec![0.0; n],
             error_mask,
@@ -403,12 +422,14 @@ impl Stepper {
         let phi_max = self.disc.closures.contact.phi_rcp;
         // The first assembly, at the predictor, also freezes the ghost
         // viscosities there for the whole attempt.
+        self.solver.unfreeze();
         assemble_jacobian(
             &self.disc,
             &self.trial,
             &self.bdf,
             &mut self.ws,
             &mut self.r,
+            &mut self.r_part,
             &mut self.solver,
             true,
         );
@@ -428,6 +449,14 @@ impl Stepper {
             self.solver
                 .solve(&mut self.delta)
                 .map_err(|e| e.to_string())?;
+            if it == 0 && self.opts.reuse_clear_fluid {
+                // The rows above the grains are linear in the attempt's
+                // unknowns (clear fluid, lagged ghost viscosity): keep
+                // their factors, assemble only their residual from now on.
+                if let Some(from) = self.grain_free_rows() {
+                    self.solver.freeze_rows_from(from);
+                }
+            }
             self.row_scale.copy_from_slice(self.solver.row_scale());
             // Keep φ below random close packing.
             let mut lambda = 1.0f64;
@@ -652,16 +681,36 @@ impl Stepper {
 
     /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
     fn assemble_candidate(&mut self) {
+        if let LinearSolver::Column(b) = &self.solver {
+            self.stats.partial_jacobians += usize::from(b.frozen_rows() > 0);
+        }
         assemble_jacobian(
             &self.disc,
             &self.cand,
             &self.bdf,
             &mut self.ws,
             &mut self.r_cand,
+            &mut self.r_part,
             &mut self.solver,
             false,
         );
         self.stats.jacobians += 1;
+    }
+
+    /// The first row of cells whose factors can be kept: [`EMPTY_ROWS_ACTIVE`]
+    /// rows above the highest row with grains (|φ| ≥ [`EMPTY_PHI`] at the
+    /// attempt's start or predictor); `None` if that is past the top.
+    fn grain_free_rows(&self) -> Option<usize> {
+        let l = self.disc.layout;
+        let has_grains = |j: usize| {
+            (0..l.nx).any(|i| {
+                let k = l.idx(i, j, PHI);
+                self.x[k].abs() >= EMPTY_PHI || self.pred[k].abs() >= EMPTY_PHI
+            })
+        };
+        let top = (0..l.ny).rev().find(|&j| has_grains(j));
+        let from = top.map_or(0, |j| j + 1) + EMPTY_ROWS_ACTIVE;
+        (from < l.ny).then_some(from)
     }
 
     /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
@@ -943,17 +992,33 @@ impl Stepper {
 /// Jacobian into `solver`, dispatching on the solver once (not per entry).
 /// With `freeze`, `x` is the step's reference state and the ghost
 /// viscosities are frozen there in the same pass
-/// ([`Discretisation::freeze_and_assemble`]).
+/// ([`Discretisation::freeze_and_assemble`]). Where the column solver
+/// keeps the factors of the top rows, only the rows below them are
+/// assembled with their Jacobian, the others values only (via `scratch`).
+#[allow(clippy::too_many_arguments)]
 fn assemble_jacobian(
     disc: &Discretisation,
     x: &[f64],
     bdf: &Bdf,
     ws: &mut Workspace,
     r: &mut [f64],
+    scratch: &mut [f64],
     solver: &mut LinearSolver,
     freeze: bool,
 ) {
     solver.clear();
+    if let (LinearSolver::Column(b), false) = (&mut *solver, freeze) {
+        let ny = disc.grid.ny();
+        let kept = b.frozen_rows();
+        if kept > 0 {
+            let from = ny - kept;
+            disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
+            disc.assemble_rows(x, bdf, ws, scratch, &mut NoJacobian, from..ny);
+            let k = disc.layout.idx(0, from, 0);
+            r[k..].copy_from_slice(&scratch[k..]);
+            return;
+        }
+    }
     match (solver, freeze) {
         (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
