@@ -182,6 +182,8 @@ pub struct Summary {
     /// Of `jacobians`, those assembled below the kept clear-fluid rows only
     /// (`solver.reuse_clear_fluid`).
     pub partial_jacobians: usize,
+    /// Attempts whose kept clear-fluid rows took grains (then re-factored).
+    pub unfrozen: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
     pub wall_seconds: f64,
@@ -251,6 +253,7 @@ impl Summary {
             residuals: out.stats.residuals,
             window_residuals: out.stats.window_residuals,
             partial_jacobians: out.stats.partial_jacobians,
+            unfrozen: out.stats.unfrozen,
             rescues: out.stats.rescues,
             wall_seconds,
             time_scale: sim.scales.time,

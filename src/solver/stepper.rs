@@ -104,6 +104,10 @@ pub struct Stats {
     /// Of `jacobians`, those assembled below kept clear-fluid rows only.
     #[serde(default)]
     pub partial_jacobians: usize,
+    /// Attempts whose kept rows took grains during the iterations (and
+    /// were assembled and factored in full again from then on).
+    #[serde(default)]
+    pub unfrozen: usize,
     /// Times the rescue mode raised its level.
     pub rescues: usize,
 }
@@ -120,6 +124,7 @@ impl Stats {
             residuals: self.residuals + o.residuals,
             window_residuals: self.window_residuals + o.window_residuals,
             partial_jacobians: self.partial_jacobians + o.partial_jacobians,
+            unfrozen: self.unfrozen + o.unfrozen,
             rescues: self.rescues + o.rescues,
         }
     }
@@ -681,8 +686,23 @@ impl Stepper {
 
     /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
     fn assemble_candidate(&mut self) {
-        if let LinearSolver::Column(b) = &self.solver {
-            self.stats.partial_jacobians += usize::from(b.frozen_rows() > 0);
+        if let LinearSolver::Column(b) = &mut self.solver {
+            // The kept rows must still be grain-free at the candidate (an
+            // iterate can throw ghost grains up): else assemble them again.
+            let kept = b.frozen_rows();
+            if kept > 0 {
+                let l = self.disc.layout;
+                let from = l.ny - kept;
+                let filled = (l.idx(0, from, PHI)..self.cand.len())
+                    .step_by(NV)
+                    .any(|k| self.cand[k].abs() >= EMPTY_PHI);
+                if filled {
+                    b.unfreeze();
+                    self.stats.unfrozen += 1;
+                } else {
+                    self.stats.partial_jacobians += 1;
+                }
+            }
         }
         assemble_jacobian(
             &self.disc,
