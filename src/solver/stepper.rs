@@ -687,13 +687,17 @@ impl Stepper {
     /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
     fn assemble_candidate(&mut self) {
         if let LinearSolver::Column(b) = &mut self.solver {
-            // The kept rows must still be grain-free at the candidate (an
-            // iterate can throw ghost grains up): else assemble them again.
+            // The grain-free rows must still be grain-free at the candidate
+            // (an iterate can throw ghost grains up), the kept ones and the
+            // active ones below them: the flux through the face between
+            // them is in both, fresh below and kept above, and only while
+            // φ ≈ 0 on both sides do the two agree and the update conserve
+            // the grains to round-off. Else assemble every row again.
             let kept = b.frozen_rows();
             if kept > 0 {
                 let l = self.disc.layout;
-                let from = l.ny - kept;
-                let filled = (l.idx(0, from, PHI)..self.cand.len())
+                let empty_from = l.ny - kept - EMPTY_ROWS_ACTIVE;
+                let filled = (l.idx(0, empty_from, PHI)..self.cand.len())
                     .step_by(NV)
                     .any(|k| self.cand[k].abs() >= EMPTY_PHI);
                 if filled {
