@@ -809,6 +809,14 @@ fn norm(a: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
+    /// Largest entrywise difference.
+    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    }
+
     /// A badly scaled block-tridiagonal system with a zero diagonal entry in
     /// every block (a constraint row), solved to round-off.
     #[test]
@@ -847,11 +855,7 @@ mod tests {
         a.multiply(&x, &mut b);
         let mut sol = b.clone();
         a.solve(&mut sol).unwrap();
-        let err = x
-            .iter()
-            .zip(&sol)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
+        let err = max_diff(&x, &sol);
         assert!(err < 1e-9, "max error {err:e}");
     }
 
@@ -951,11 +955,7 @@ mod tests {
         }
         let mut back = vec![0.0; x.len()];
         h.multiply(&sol, &mut back);
-        let err = back
-            .iter()
-            .zip(&rhs)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
+        let err = max_diff(&back, &rhs);
         assert!(err < 1e-12, "hybrid residual {err:e}");
         // The new matrix itself is not what was solved.
         let mut new = BlockBanded::<M>::new(30);
@@ -963,11 +963,7 @@ mod tests {
             new.add(r, c, v);
         }
         new.multiply(&sol, &mut back);
-        let off = back
-            .iter()
-            .zip(&rhs)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
+        let off = max_diff(&back, &rhs);
         assert!(off > 1e-3, "frozen rows were re-factored ({off:e})");
         // Unfrozen, the next assembly is factored in full again.
         a.unfreeze();
@@ -978,11 +974,7 @@ mod tests {
         let mut full = rhs.clone();
         a.solve(&mut full).unwrap();
         new.multiply(&full, &mut back);
-        let err = back
-            .iter()
-            .zip(&rhs)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
+        let err = max_diff(&back, &rhs);
         assert!(err < 1e-12, "full residual {err:e}");
     }
 
@@ -995,11 +987,7 @@ mod tests {
             let mut b = vec![0.0; x.len()];
             a.multiply(&x, &mut b);
             a.solve(&mut b).unwrap();
-            let err = x
-                .iter()
-                .zip(&b)
-                .map(|(p, q)| (p - q).abs())
-                .fold(0.0, f64::max);
+            let err = max_diff(&x, &b);
             assert!(
                 err < 1e-10,
                 "far {far}: max error {err:e}, {} iterations",
