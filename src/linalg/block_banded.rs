@@ -334,9 +334,9 @@ impl<const M: usize> BlockBanded<M> {
         self.frozen = 0;
     }
 
-    /// Physical block rows whose factors are kept (0: none).
-    pub fn frozen_rows(&self) -> usize {
-        self.frozen
+    /// The first physical block row whose factors are kept, if any.
+    pub fn frozen_from(&self) -> Option<usize> {
+        (self.frozen > 0).then(|| self.n - self.frozen)
     }
 
     /// Row equilibration factors of the last solve (1 / largest entry).
@@ -932,7 +932,7 @@ mod tests {
         a.solve(&mut b).unwrap();
         let from = 12;
         assert!(a.freeze_rows_from(from));
-        assert_eq!(a.frozen_rows(), 30 - from);
+        assert_eq!(a.frozen_from(), Some(from));
         // Re-assemble a different matrix: the frozen rows drop their part.
         a.clear();
         for (r, c, v) in banded_entries(false, 1.5) {

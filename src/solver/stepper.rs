@@ -693,10 +693,9 @@ impl Stepper {
             // them is in both, fresh below and kept above, and only while
             // φ ≈ 0 on both sides do the two agree and the update conserve
             // the grains to round-off. Else assemble every row again.
-            let kept = b.frozen_rows();
-            if kept > 0 {
+            if let Some(from) = b.frozen_from() {
                 let l = self.disc.layout;
-                let empty_from = l.ny - kept - EMPTY_ROWS_ACTIVE;
+                let empty_from = from.saturating_sub(EMPTY_ROWS_ACTIVE);
                 let filled = (l.idx(0, empty_from, PHI)..self.cand.len())
                     .step_by(NV)
                     .any(|k| self.cand[k].abs() >= EMPTY_PHI);
@@ -1031,17 +1030,15 @@ fn assemble_jacobian(
     freeze: bool,
 ) {
     solver.clear();
-    if let (LinearSolver::Column(b), false) = (&mut *solver, freeze) {
+    if let (LinearSolver::Column(b), false) = (&mut *solver, freeze)
+        && let Some(from) = b.frozen_from()
+    {
+        disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
         let ny = disc.grid.ny();
-        let kept = b.frozen_rows();
-        if kept > 0 {
-            let from = ny - kept;
-            disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
-            disc.assemble_rows(x, bdf, ws, scratch, &mut NoJacobian, from..ny);
-            let k = disc.layout.idx(0, from, 0);
-            r[k..].copy_from_slice(&scratch[k..]);
-            return;
-        }
+        disc.assemble_rows(x, bdf, ws, scratch, &mut NoJacobian, from..ny);
+        let k = disc.layout.idx(0, from, 0);
+        r[k..].copy_from_slice(&scratch[k..]);
+        return;
     }
     match (solver, freeze) {
         (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
