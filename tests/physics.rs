@@ -337,6 +337,29 @@ fn negative_ghost_content_does_not_gather_at_the_top_wall() {
     assert!(worst > -1e-7, "top cells hold φ down to {worst:e}");
 }
 
+/// Shear-induced pressure carried out of the bed surface into the ghost
+/// suspension above a dense bed must not drive a jet of ghost grains.
+/// With the dry-cell relaxation on 1 ms the advection out of the finer
+/// surface cells of a 500-cell mesh outran it, p_ss gathered at φ ~ 1e-5,
+/// pushed the ghost grains up at 0.36 m/s, and the step collapsed at
+/// t = 0.35 s after the tilt (0.1.4–0.1.7).
+#[test]
+fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
+    let (_, out) = run(&[
+        "bed.phi0=0.592",
+        "mesh.cells_y=500",
+        "time.end=1",
+        "time.profiles=[]",
+    ]);
+    let p = &out.final_profile;
+    let vmax = p.us_y.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    // Ghost grains settle at about the Stokes velocity, 2e-4 m/s.
+    assert!(vmax < 1e-3, "bed-normal solid velocity {vmax:e} m/s");
+    let dry = p.phi.iter().zip(&p.p_shear).filter(|(phi, _)| **phi < 1e-3);
+    let pss = dry.map(|(_, s)| s.abs()).fold(0.0, f64::max);
+    assert!(pss < 1e-3, "shear-induced pressure {pss:e} Pa in dry cells");
+}
+
 /// Keeping the factors of the grain-free rows through an attempt's Newton
 /// iterations (an inexact Newton step, exact where those rows are linear)
 /// gives the same solution as re-factoring every row, to well within the

@@ -41,8 +41,10 @@ const GHOST_PRESSURE_FACTOR: f64 = 10.0;
 /// stays, and its gradient drives a spurious upward jet of ghost grains
 /// (docs/NUMERICS.md §6).
 const DRY_PHI: f64 = 1e-3;
-/// Relaxation time of p_ss in dry cells [s].
-const DRY_TIME: f64 = 1e-3;
+/// Relaxation time of p_ss in dry cells [s]. It must beat the advection of
+/// p_ss out of the surface cell, |u^s_y| / Δy: at 1 ms it did on 250 cells
+/// but not on 500 (the dense run's jet, 0.1.4–0.1.7); 0.1 ms holds on 1000.
+const DRY_TIME: f64 = 1e-4;
 
 /// Rows beyond a residual window whose cell and corner quantities are
 /// computed: its residuals read them one row away (the test
