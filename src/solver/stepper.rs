@@ -309,54 +309,59 @@ impl Stepper {
     fn update_weights(&mut self) {
         let l = self.disc.layout;
         let tol = self.opts.tolerance;
-        for k in 0..self.x.len() {
-            let (i, j, var) = l.locate(k);
-            let mag = self.x[k].abs().max(self.trial[k].abs());
-            let mut w = match var {
-                PHI | PHI_PL => tol * self.opts.scales[var],
-                _ => tol * (self.opts.scales[var] + mag),
-            };
-            if var == PHI_PL {
-                // An error in φ_pl matters through the contact pressure:
-                // allow what changes P by tol (1 Pa + P).
-                let phi = self.trial[l.idx(i, j, PHI)];
-                let pc = self.disc.closures.contact_pressure(phi, self.trial[k]);
-                let p = pc.value + self.trial[l.idx(i, j, P_SS)].max(0.0);
-                let sensitivity = pc.d_phi_pl.abs();
-                w = if sensitivity > 0.0 {
-                    w.max(tol * (PRESSURE_SCALE + p) / sensitivity)
-                } else {
-                    f64::INFINITY
-                };
-            }
-            if var == VS || var == VF {
-                // A normal velocity error matters through the pore pressure
-                // it implies by drag, δp ≈ β δv h (mass is guarded by φ).
-                let below = self.trial[l.idx(i, j, PHI)];
-                let above = if j + 1 < l.ny {
-                    self.trial[l.idx(i, j + 1, PHI)]
-                } else {
-                    0.0
-                };
-                let phi_c = 0.5 * (below + above);
-                let beta = self.disc.closures.drag(phi_c, 0.0).value + self.disc.beta_floor;
-                let h = self.disc.grid.y.centre_distance(j + 1);
-                w = w.max(tol * PRESSURE_SCALE / (beta * h));
-            }
-            if var == US || var == VS {
-                let phi = if var == US {
-                    self.x[l.idx(i, j, PHI)]
-                } else {
-                    let above = if j + 1 < l.ny {
-                        self.x[l.idx(i, j + 1, PHI)]
+        let closures = &self.disc.closures;
+        // Block by block (one cell and its faces): the same weights as slot
+        // by slot, without locating every slot.
+        for j in 0..l.ny {
+            for i in 0..l.nx {
+                let b = l.idx(i, j, 0);
+                let phi_above = |v: &[f64]| {
+                    if j + 1 < l.ny {
+                        v[l.idx(i, j + 1, PHI)]
                     } else {
                         0.0
-                    };
-                    0.5 * (self.x[l.idx(i, j, PHI)] + above)
+                    }
                 };
-                w /= (phi / 0.5).clamp(1e-12, 1.0).powi(2);
+                for var in 0..NV {
+                    let k = b + var;
+                    let mag = self.x[k].abs().max(self.trial[k].abs());
+                    let mut w = match var {
+                        PHI | PHI_PL => tol * self.opts.scales[var],
+                        _ => tol * (self.opts.scales[var] + mag),
+                    };
+                    if var == PHI_PL {
+                        // An error in φ_pl matters through the contact
+                        // pressure: allow what changes P by tol (1 Pa + P).
+                        let phi = self.trial[b + PHI];
+                        let pc = closures.contact_pressure(phi, self.trial[k]);
+                        let p = pc.value + self.trial[b + P_SS].max(0.0);
+                        let sensitivity = pc.d_phi_pl.abs();
+                        w = if sensitivity > 0.0 {
+                            w.max(tol * (PRESSURE_SCALE + p) / sensitivity)
+                        } else {
+                            f64::INFINITY
+                        };
+                    }
+                    if var == VS || var == VF {
+                        // A normal velocity error matters through the pore
+                        // pressure it implies by drag, δp ≈ β δv h (mass is
+                        // guarded by φ).
+                        let phi_c = 0.5 * (self.trial[b + PHI] + phi_above(&self.trial));
+                        let beta = closures.drag(phi_c, 0.0).value + self.disc.beta_floor;
+                        let h = self.disc.grid.y.centre_distance(j + 1);
+                        w = w.max(tol * PRESSURE_SCALE / (beta * h));
+                    }
+                    if var == US || var == VS {
+                        let phi = if var == US {
+                            self.x[b + PHI]
+                        } else {
+                            0.5 * (self.x[b + PHI] + phi_above(&self.x))
+                        };
+                        w /= (phi / 0.5).clamp(1e-12, 1.0).powi(2);
+                    }
+                    self.weights[k] = w;
+                }
             }
-            self.weights[k] = w;
         }
     }
 
