@@ -210,7 +210,6 @@ pub struct Stepper {
     row_scale: Vec<f64>,
     r: Vec<f64>,
     /// Scratch residual for the rows whose factors are kept.
-    r_part: Vec<f64>,
     delta: Vec<f64>,
     weights: Vec<f64>,
     error_mask: Vec<bool>,
@@ -274,7 +273,6 @@ impl Stepper {
                 hist: vec![0.0; n],
             },
             r: vec![0.0; n],
-            r_part: vec![0.0; n],
             delta: vec![0.0; n],
             weights: vec![0.0; n],
             error_mask,
@@ -439,9 +437,8 @@ impl Stepper {
             &self.bdf,
             &mut self.ws,
             &mut self.r,
-            &mut self.r_part,
             &mut self.solver,
-            true,
+            Assembly::Predictor,
         );
         self.stats.jacobians += 1;
         // Whether the last update was damped (or the search failed): then
@@ -546,7 +543,7 @@ impl Stepper {
                     let estimate = self.windowed_merit(&rows, lambda);
                     if estimate.is_finite() && estimate <= (1.0 - 1e-4 * lambda) * merit0 {
                         // Confirm with the full residual (and Jacobian).
-                        self.assemble_candidate();
+                        self.assemble_candidate(lambda);
                         jacobian_at_cand = true;
                         let m = merit(&self.r_cand, &self.row_scale);
                         if m <= (1.0 - 1e-4 * lambda) * merit0 {
@@ -560,7 +557,7 @@ impl Stepper {
                     }
                 } else {
                     if jacobian_at_cand {
-                        self.assemble_candidate();
+                        self.assemble_candidate(lambda);
                     } else {
                         self.disc.assemble(
                             &self.cand,
@@ -597,7 +594,7 @@ impl Stepper {
             last_damped = !accepted || lambda < 1.0;
             last_window = if last_damped { hot } else { None };
             if accepted && !jacobian_at_cand {
-                self.assemble_candidate();
+                self.assemble_candidate(lambda);
             }
             if !accepted {
                 let Some((l_best, _)) = best else {
@@ -606,7 +603,7 @@ impl Stepper {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + l_best * self.delta[k];
                 }
-                self.assemble_candidate();
+                self.assemble_candidate(l_best);
             }
             std::mem::swap(&mut self.trial, &mut self.cand);
             std::mem::swap(&mut self.r, &mut self.r_cand);
@@ -689,8 +686,9 @@ impl Stepper {
         (super::layout::NAMES[var], i, j, worst)
     }
 
-    /// Residual and Jacobian at the candidate `cand` into `r_cand`, `solver`.
-    fn assemble_candidate(&mut self) {
+    /// Residual and Jacobian at the candidate `cand` = `trial` + λ `delta`
+    /// into `r_cand`, `solver`.
+    fn assemble_candidate(&mut self, lambda: f64) {
         if let LinearSolver::Column(b) = &mut self.solver {
             // The grain-free rows must still be grain-free at the candidate
             // (an iterate can throw ghost grains up), the kept ones and the
@@ -718,9 +716,11 @@ impl Stepper {
             &self.bdf,
             &mut self.ws,
             &mut self.r_cand,
-            &mut self.r_part,
             &mut self.solver,
-            false,
+            Assembly::Candidate {
+                r_trial: &self.r,
+                lambda,
+            },
         );
         self.stats.jacobians += 1;
     }
@@ -1017,34 +1017,50 @@ impl Stepper {
 }
 
 /// Clears `solver` and assembles the residual at `x` into `r` and the
-/// Jacobian into `solver`, dispatching on the solver once (not per entry).
-/// With `freeze`, `x` is the step's reference state and the ghost
-/// viscosities are frozen there in the same pass
-/// ([`Discretisation::freeze_and_assemble`]). Where the column solver
-/// keeps the factors of the top rows, only the rows below them are
-/// assembled with their Jacobian, the others values only (via `scratch`).
-#[allow(clippy::too_many_arguments)]
+/// Which assembly [`assemble_jacobian`] does.
+enum Assembly<'a> {
+    /// At the step's predictor, the reference state: the ghost viscosities
+    /// are frozen there in the same pass
+    /// ([`Discretisation::freeze_and_assemble`]).
+    Predictor,
+    /// At a Newton candidate `trial` + λ δ, where `r_trial` is the residual
+    /// at `trial`.
+    Candidate { r_trial: &'a [f64], lambda: f64 },
+}
+
+/// Residual into `r` and Jacobian into `solver`, dispatching on the solver
+/// once (not per entry). Where the column solver keeps the factors of the
+/// grain-free top rows, only the rows below them are assembled; the kept
+/// rows are linear in the attempt's unknowns and δ solved them exactly, so
+/// their residual at trial + λ δ is (1 - λ) times that at trial
+/// (docs/NUMERICS.md §4; measured on the bench: within 2.3e-11 of the
+/// assembled one in the row-equilibrated merit).
 fn assemble_jacobian(
     disc: &Discretisation,
     x: &[f64],
     bdf: &Bdf,
     ws: &mut Workspace,
     r: &mut [f64],
-    scratch: &mut [f64],
     solver: &mut LinearSolver,
-    freeze: bool,
+    what: Assembly,
 ) {
     solver.clear();
-    if let (LinearSolver::Column(b), false) = (&mut *solver, freeze)
-        && let Some(from) = b.frozen_from()
-    {
-        disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
-        let ny = disc.grid.ny();
-        disc.assemble_rows(x, bdf, ws, scratch, &mut NoJacobian, from..ny);
-        let k = disc.layout.idx(0, from, 0);
-        r[k..].copy_from_slice(&scratch[k..]);
-        return;
-    }
+    let freeze = match what {
+        Assembly::Predictor => true,
+        Assembly::Candidate { r_trial, lambda } => {
+            if let LinearSolver::Column(b) = &mut *solver
+                && let Some(from) = b.frozen_from()
+            {
+                disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
+                let k = disc.layout.idx(0, from, 0);
+                for (rk, old) in r[k..].iter_mut().zip(&r_trial[k..]) {
+                    *rk = (1.0 - lambda) * old;
+                }
+                return;
+            }
+            false
+        }
+    };
     match (solver, freeze) {
         (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
