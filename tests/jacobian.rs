@@ -258,3 +258,75 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
         }
     }
 }
+
+/// The rows of grain-free fluid are linear in the velocities and p where
+/// `Closures::clear_fluid_is_linear` says so (SedFoam's drag vanishes with
+/// φ), and not with the paper's drag (its inertial part stays at φ = 0):
+/// the solver models those rows' residual along a Newton update as linear
+/// only in the first case (src/solver/stepper.rs, `assemble_jacobian`).
+/// Checked: r(x + δ) - r(x) - J δ in the momentum, mass and mixture rows of
+/// the clear-fluid cells, for ghost velocity changes of 1e-3 m/s.
+#[test]
+fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
+    for paper in [false, true] {
+        let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
+        let c = closures(paper);
+        assert_eq!(c.clear_fluid_is_linear(), !paper);
+        let d = Discretisation::new(grid, c, gravity(25.0), true, 1.0);
+        let (l, n) = (d.layout, d.len());
+        let mut x = state(&d);
+        // Clear fluid from row 9 up (the bed of `state` ends at row 8).
+        let clear = 9..l.ny;
+        for j in clear.clone() {
+            x[l.idx(0, j, PHI)] = 0.0;
+            x[l.idx(0, j, P_SS)] = 0.0;
+        }
+        let bdf = Bdf {
+            c0: 1.5 / 0.01,
+            hist: x.iter().map(|v| -1.4 / 0.01 * v).collect(),
+        };
+        let mut ws = Workspace::new(&d.grid);
+        d.freeze_viscosity(&x, &mut ws);
+        let mut r = vec![0.0; n];
+        let mut jac = Dense {
+            n,
+            a: vec![0.0; n * n],
+        };
+        d.assemble(&x, &bdf, &mut ws, &mut r, &mut jac);
+        // Change the velocities and p of the rows above the bed's top two.
+        let mut delta = vec![0.0; n];
+        for j in 11..l.ny {
+            for (var, size) in [(US, 1e-3), (UF, -2e-3), (VS, 1e-4), (VF, -2e-4), (P, 1.0)] {
+                if !l.is_dummy(0, j, var) {
+                    delta[l.idx(0, j, var)] = size * (1.0 + 0.1 * j as f64);
+                }
+            }
+        }
+        let xd: Vec<f64> = x.iter().zip(&delta).map(|(a, b)| a + b).collect();
+        let mut rd = vec![0.0; n];
+        let mut none = dilatant::solver::lin::NoJacobian;
+        d.assemble(&xd, &bdf, &mut ws, &mut rd, &mut none);
+        let mut worst = 0.0f64;
+        for j in clear.clone().skip(1) {
+            for var in [PHI, P, US, UF, VS, VF] {
+                let i = l.idx(0, j, var);
+                let row_max = (0..n).map(|k| jac.a[i * n + k].abs()).fold(0.0, f64::max);
+                let jd: f64 = (0..n).map(|k| jac.a[i * n + k] * delta[k]).sum();
+                let err = (rd[i] - r[i] - jd).abs() / row_max.max(1e-300);
+                worst = worst.max(err);
+            }
+        }
+        eprintln!("paper {paper}: {worst:e}");
+        if paper {
+            assert!(
+                worst > 1e-6,
+                "paper drag: nonlinearity {worst:e}, expected some"
+            );
+        } else {
+            assert!(
+                worst < 1e-12,
+                "sedfoam: nonlinearity {worst:e} in clear fluid"
+            );
+        }
+    }
+}

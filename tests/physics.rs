@@ -369,7 +369,20 @@ fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
 /// local-error tolerance (1e-4).
 #[test]
 fn kept_clear_fluid_factors_change_nothing_beyond_the_tolerance() {
-    let base = ["bed.phi0=0.562", "time.end=20", "mesh.cells_y=125"];
+    // SedFoam's closures (the kept rows' residual modelled as linear) and
+    // the paper's (assembled: their drag is not linear in clear fluid).
+    for closures in ["closures=sedfoam", "closures=paper"] {
+        kept_factors_against_none(closures);
+    }
+}
+
+fn kept_factors_against_none(closures: &str) {
+    let base = [
+        "bed.phi0=0.562",
+        "time.end=20",
+        "mesh.cells_y=125",
+        closures,
+    ];
     let with = |flag: &str| {
         let mut sets = base.to_vec();
         sets.push(flag);
@@ -396,7 +409,10 @@ fn kept_clear_fluid_factors_change_nothing_beyond_the_tolerance() {
         ("p_bottom at 20 s", last(&on).p_bottom, last(&off).p_bottom),
     ] {
         let rel = ((a - b) / b).abs();
-        eprintln!("{what}: {a:e} vs {b:e} ({rel:.1e})");
-        assert!(rel < 1e-3, "{what}: {a:e} with kept factors, {b:e} without");
+        eprintln!("{closures}, {what}: {a:e} vs {b:e} ({rel:.1e})");
+        assert!(
+            rel < 1e-3,
+            "{closures}, {what}: {a:e} with kept factors, {b:e} without"
+        );
     }
 }

@@ -130,6 +130,14 @@ impl Closures {
         }
     }
 
+    /// Whether the equations of grain-free fluid (φ → 0) are linear in the
+    /// velocities: SedFoam's drag vanishes with φ there (only the solver's
+    /// constant floor is left), the paper's keeps its inertial part
+    /// 1.75 ρf |u^f - u^s| / ((1-φ) d), quadratic in the ghost slip.
+    pub fn clear_fluid_is_linear(&self) -> bool {
+        self.drag == Form::Sedfoam
+    }
+
     /// Drag coefficient β_d(φ, |u^f - u^s|) and its partials; see [`drag`].
     pub fn drag(&self, phi: f64, slip: f64) -> drag::Drag {
         drag::drag(

@@ -210,6 +210,7 @@ pub struct Stepper {
     row_scale: Vec<f64>,
     r: Vec<f64>,
     /// Scratch residual for the rows whose factors are kept.
+    r_part: Vec<f64>,
     delta: Vec<f64>,
     weights: Vec<f64>,
     error_mask: Vec<bool>,
@@ -273,6 +274,7 @@ impl Stepper {
                 hist: vec![0.0; n],
             },
             r: vec![0.0; n],
+            r_part: vec![0.0; n],
             delta: vec![0.0; n],
             weights: vec![0.0; n],
             error_mask,
@@ -720,6 +722,7 @@ impl Stepper {
             Assembly::Candidate {
                 r_trial: &self.r,
                 lambda,
+                scratch: &mut self.r_part,
             },
         );
         self.stats.jacobians += 1;
@@ -1024,17 +1027,26 @@ enum Assembly<'a> {
     /// ([`Discretisation::freeze_and_assemble`]).
     Predictor,
     /// At a Newton candidate `trial` + λ δ, where `r_trial` is the residual
-    /// at `trial`.
-    Candidate { r_trial: &'a [f64], lambda: f64 },
+    /// at `trial`; `scratch` holds the kept rows' residual where it must be
+    /// assembled.
+    Candidate {
+        r_trial: &'a [f64],
+        lambda: f64,
+        scratch: &'a mut [f64],
+    },
 }
 
 /// Residual into `r` and Jacobian into `solver`, dispatching on the solver
 /// once (not per entry). Where the column solver keeps the factors of the
-/// grain-free top rows, only the rows below them are assembled; the kept
-/// rows are linear in the attempt's unknowns and δ solved them exactly, so
-/// their residual at trial + λ δ is (1 - λ) times that at trial
+/// grain-free top rows, only the rows below them are assembled with their
+/// Jacobian. Where the kept rows are linear in the attempt's unknowns
+/// ([`Closures::clear_fluid_is_linear`]) δ solved them exactly, so their
+/// residual at trial + λ δ is (1 - λ) times that at trial
 /// (docs/NUMERICS.md §4; measured on the bench: within 2.3e-11 of the
-/// assembled one in the row-equilibrated merit).
+/// assembled one in the row-equilibrated merit); else it is assembled,
+/// values only.
+///
+/// [`Closures::clear_fluid_is_linear`]: crate::closures::Closures::clear_fluid_is_linear
 fn assemble_jacobian(
     disc: &Discretisation,
     x: &[f64],
@@ -1047,14 +1059,24 @@ fn assemble_jacobian(
     solver.clear();
     let freeze = match what {
         Assembly::Predictor => true,
-        Assembly::Candidate { r_trial, lambda } => {
+        Assembly::Candidate {
+            r_trial,
+            lambda,
+            scratch,
+        } => {
             if let LinearSolver::Column(b) = &mut *solver
                 && let Some(from) = b.frozen_from()
             {
                 disc.assemble_rows(x, bdf, ws, r, b.as_mut(), 0..from);
                 let k = disc.layout.idx(0, from, 0);
-                for (rk, old) in r[k..].iter_mut().zip(&r_trial[k..]) {
-                    *rk = (1.0 - lambda) * old;
+                if disc.closures.clear_fluid_is_linear() {
+                    for (rk, old) in r[k..].iter_mut().zip(&r_trial[k..]) {
+                        *rk = (1.0 - lambda) * old;
+                    }
+                } else {
+                    let ny = disc.grid.ny();
+                    disc.assemble_rows(x, bdf, ws, scratch, &mut NoJacobian, from..ny);
+                    r[k..].copy_from_slice(&scratch[k..]);
                 }
                 return;
             }
