@@ -62,23 +62,30 @@ fn state(d: &Discretisation) -> Vec<f64> {
     x
 }
 
-fn check(d: &Discretisation, what: &str) {
+/// A step's BDF data for `x`, a workspace with the viscosities frozen at
+/// `x` itself (they are constants of the step, so finite differences see
+/// the same function), and the residual and dense Jacobian at `x`.
+fn assembled(d: &Discretisation, x: &[f64]) -> (Bdf, Workspace, Vec<f64>, Dense) {
     let n = d.len();
-    let x = state(d);
     let bdf = Bdf {
         c0: 1.5 / 0.01,
         hist: x.iter().map(|v| -1.4 / 0.01 * v).collect(),
     };
     let mut ws = Workspace::new(&d.grid);
-    // Frozen (explicit) viscosities are constants of the step: freeze at x
-    // itself so that the finite differences see the same function.
-    d.freeze_viscosity(&x, &mut ws);
+    d.freeze_viscosity(x, &mut ws);
     let mut r = vec![0.0; n];
     let mut jac = Dense {
         n,
         a: vec![0.0; n * n],
     };
-    d.assemble(&x, &bdf, &mut ws, &mut r, &mut jac);
+    d.assemble(x, &bdf, &mut ws, &mut r, &mut jac);
+    (bdf, ws, r, jac)
+}
+
+fn check(d: &Discretisation, what: &str) {
+    let n = d.len();
+    let x = state(d);
+    let (bdf, mut ws, r, jac) = assembled(d, &x);
     let mut none = dilatant::solver::lin::NoJacobian;
     let (mut rp, mut rm) = (vec![0.0; n], vec![0.0; n]);
     // The residual-only assembly (no gradients) gives the same residual,
@@ -281,18 +288,7 @@ fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
             x[l.idx(0, j, PHI)] = 0.0;
             x[l.idx(0, j, P_SS)] = 0.0;
         }
-        let bdf = Bdf {
-            c0: 1.5 / 0.01,
-            hist: x.iter().map(|v| -1.4 / 0.01 * v).collect(),
-        };
-        let mut ws = Workspace::new(&d.grid);
-        d.freeze_viscosity(&x, &mut ws);
-        let mut r = vec![0.0; n];
-        let mut jac = Dense {
-            n,
-            a: vec![0.0; n * n],
-        };
-        d.assemble(&x, &bdf, &mut ws, &mut r, &mut jac);
+        let (bdf, mut ws, r, jac) = assembled(&d, &x);
         // Change the velocities and p of the rows above the bed's top two.
         let mut delta = vec![0.0; n];
         for j in 11..l.ny {
