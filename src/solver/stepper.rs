@@ -1019,7 +1019,6 @@ impl Stepper {
     }
 }
 
-/// Clears `solver` and assembles the residual at `x` into `r` and the
 /// Which assembly [`assemble_jacobian`] does.
 enum Assembly<'a> {
     /// At the step's predictor, the reference state: the ghost viscosities
@@ -1036,10 +1035,10 @@ enum Assembly<'a> {
     },
 }
 
-/// Residual into `r` and Jacobian into `solver`, dispatching on the solver
-/// once (not per entry). Where the column solver keeps the factors of the
-/// grain-free top rows, only the rows below them are assembled with their
-/// Jacobian. Where the kept rows are linear in the attempt's unknowns
+/// Clears `solver` and assembles the residual at `x` into `r` and the
+/// Jacobian into `solver`, dispatching on the solver once (not per entry).
+/// Where the column solver keeps the factors of the grain-free top rows,
+/// only the rows below them are assembled with their Jacobian. Where the kept rows are linear in the attempt's unknowns
 /// ([`Closures::clear_fluid_is_linear`]) δ solved them exactly, so their
 /// residual at trial + λ δ is (1 - λ) times that at trial
 /// (docs/NUMERICS.md §4; measured on the bench: within 2.3e-11 of the
