@@ -327,8 +327,10 @@ pub struct SolverCase {
     /// the local-error tolerance.
     pub newton_fraction: f64,
     /// Within a step attempt, keep the factored Jacobian of the grain-free
-    /// rows above the bed after the first Newton iteration (they are
-    /// linear there; docs/NUMERICS.md §4). Off: every row every iteration.
+    /// rows above the bed after the first Newton iteration, and, where
+    /// those rows are linear (SedFoam's drag), model their residual along
+    /// the update instead of assembling it (docs/NUMERICS.md §4). Off:
+    /// every row assembled and factored every iteration.
     pub reuse_clear_fluid: bool,
 }
 
