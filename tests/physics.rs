@@ -343,10 +343,9 @@ fn negative_ghost_content_does_not_gather_at_the_top_wall() {
 /// surface cells of a 500-cell mesh outran it, p_ss gathered at φ ~ 1e-5,
 /// pushed the ghost grains up at 0.36 m/s, and the step collapsed at
 /// t = 0.35 s after the tilt (0.1.4–0.1.7). With 0.1 ms the ghost
-/// grains settle (|u^s_y| ~ 3e-7 m/s at t = 1 s); on some step sequences,
-/// this one included, a brief p_ss excess in the cells at φ ~ 1e-2 lifts
-/// them at up to 1.4e-3 m/s (ten sequences measured, docs/CONVERGENCE.md),
-/// which the bound allows: it is 250× below the jet.
+/// grains settle (|u^s_y| ~ 3e-7 m/s at t = 1 s). (With the dry range at
+/// φ < 1e-3, 0.1.8, cells just above it could still be lifted, at up to
+/// 1.4e-3 m/s here: see the next test.)
 #[test]
 fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
     let (_, out) = run(&[
@@ -361,6 +360,37 @@ fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
     let dry = p.phi.iter().zip(&p.p_shear).filter(|(phi, _)| **phi < 1e-3);
     let pss = dry.map(|(_, s)| s.abs()).fold(0.0, f64::max);
     assert!(pss < 1e-3, "shear-induced pressure {pss:e} Pa in dry cells");
+}
+
+/// Nor may it lift the dilute cells just above the bed surface. With the
+/// dry range at φ < 1e-3 (0.1.8) the surface cells of a 1000-cell mesh,
+/// at φ ~ 2e-3, kept the p_ss advected into them (K2 φ ‖D‖ relaxes it on
+/// minutes there), its gradient lifted them, and by t = 10 s a cloud at
+/// φ ≈ 1.2e-3, just above the dry range, reached 1.4 mm above the bed
+/// (1.3e-6 m of grains, rising at 2.4e-4 m/s); resolving it took 5566
+/// steps instead of ~160. With φ < 2e-3 dry the surface stays sharp.
+#[test]
+fn dense_start_on_a_finer_mesh_grows_no_cloud_above_the_bed() {
+    let (_, out) = run(&[
+        "bed.phi0=0.592",
+        "mesh.cells_y=1000",
+        "time.end=10",
+        "time.profiles=[]",
+    ]);
+    let p = &out.final_profile;
+    // The bed surface: the highest cell at φ > 0.3; 0.3 mm (~2 d) above it
+    // the column holds ghost grains only.
+    let surface = p.phi.iter().rposition(|&phi| phi > 0.3).unwrap();
+    let dy = p.y[1] - p.y[0];
+    let above = surface + (3e-4 / dy).round() as usize;
+    let volume: f64 = p.phi[above..].iter().map(|phi| phi.max(0.0) * dy).sum();
+    assert!(volume < 1e-9, "{volume:e} m of grains 0.3 mm above the bed");
+    let grains = p.phi[above..].iter().zip(&p.us_y[above..]);
+    let rising = grains.filter(|(phi, _)| **phi > 1e-6).map(|(_, v)| *v);
+    let rising = rising.fold(0.0, f64::max);
+    assert!(rising < 1e-5, "grains rise at {rising:e} m/s above the bed");
+    // And the run did not crawl through a resolved cloud.
+    assert!(out.stats.steps < 1000, "{} steps", out.stats.steps);
 }
 
 /// Keeping the factors of the grain-free rows through an attempt's Newton
