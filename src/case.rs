@@ -111,7 +111,7 @@ pub enum BedInit {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Physics {
-    /// Slope angle after the tilt [degrees].
+    /// Slope angle after the tilt \[degrees\].
     pub slope_deg: f64,
     /// |g| [m s^-2].
     pub gravity: f64,
@@ -119,7 +119,7 @@ pub struct Physics {
     pub rho_f: f64,
     /// Fluid kinematic viscosity [m^2 s^-1].
     pub nu_f: f64,
-    /// Grain diameter [m].
+    /// Grain diameter \[m\].
     pub d: f64,
     /// f_k: the drag coefficient is divided by it.
     pub permeability_factor: f64,
@@ -127,7 +127,7 @@ pub struct Physics {
     pub nu_max: f64,
     /// Regularisation rate λr [s^-1].
     pub lambda_r: f64,
-    /// Floor on the particle pressure [Pa].
+    /// Floor on the particle pressure \[Pa\].
     pub p_min: f64,
     pub strain_rate: StrainRateCase,
 }
@@ -213,7 +213,7 @@ impl Default for DilatancyCase {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ContactCase {
-    /// E of eq. (2.18) [Pa].
+    /// E of eq. (2.18) \[Pa\].
     pub e_modulus: f64,
     pub phi_rcp: f64,
 }
@@ -237,10 +237,10 @@ pub struct Bed {
     /// Initial plastic fraction (alternative to `phi0`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub phi_pl0: Option<f64>,
-    /// Grain volume per bed area M [m].
+    /// Grain volume per bed area M \[m\].
     pub grain_volume: f64,
     pub init: BedInit,
-    /// Length of the settling stage when `init = "settle"` [s].
+    /// Length of the settling stage when `init = "settle"` \[s\].
     pub settle_time: f64,
     /// φ_top of the bed-height definition.
     pub phi_top: f64,
@@ -270,7 +270,7 @@ impl Default for Bed {
 pub struct MeshCase {
     /// Cells across the column.
     pub cells_y: usize,
-    /// Column height h1 [m].
+    /// Column height h1 \[m\].
     pub height: f64,
     /// Ratio of the top cell height to the bottom one (1 = uniform).
     pub grading: f64,
@@ -289,13 +289,13 @@ impl Default for MeshCase {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimeCase {
-    /// Simulated time after the tilt [s].
+    /// Simulated time after the tilt \[s\].
     pub end: f64,
-    /// Times after the tilt at which profiles are written [s] (and at the end).
+    /// Times after the tilt at which profiles are written \[s\] (and at the end).
     pub profiles: Vec<f64>,
-    /// Smallest interval between two time-series rows [s].
+    /// Smallest interval between two time-series rows \[s\].
     pub sample_interval: f64,
-    /// Simulated time between checkpoints (and output flushes) [s].
+    /// Simulated time between checkpoints (and output flushes) \[s\].
     pub checkpoint_interval: f64,
 }
 
@@ -315,11 +315,11 @@ impl Default for TimeCase {
 pub struct SolverCase {
     /// Relative local-error tolerance of the adaptive BDF2.
     pub tolerance: f64,
-    /// Largest time step [s].
+    /// Largest time step \[s\].
     pub dt_max: f64,
-    /// First step of each stage [s].
+    /// First step of each stage \[s\].
     pub dt_initial: f64,
-    /// Smallest step before the run is declared failed [s].
+    /// Smallest step before the run is declared failed \[s\].
     pub dt_min: f64,
     /// Newton iterations per step attempt.
     pub newton_max_iter: usize,

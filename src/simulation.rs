@@ -30,18 +30,18 @@ pub const SEDFOAM_BASAL_CELL: usize = 4;
 /// Scales of MODEL.md §7.
 #[derive(Clone, Copy, Debug)]
 pub struct Scales {
-    /// sqrt(d/|g|) [s].
+    /// sqrt(d/|g|) \[s\].
     pub time: f64,
     /// sqrt(|g| d) [m/s].
     pub velocity: f64,
-    /// ρf |g| h0 [Pa].
+    /// ρf |g| h0 \[Pa\].
     pub pressure: f64,
 }
 
 /// One row of the time series.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
-    /// Time after the tilt [s].
+    /// Time after the tilt \[s\].
     pub t: f64,
     pub t_star: f64,
     pub u_surf: f64,
@@ -534,7 +534,7 @@ impl Simulation {
         Ok(())
     }
 
-    /// ∫φ dy [m].
+    /// ∫φ dy \[m\].
     pub fn grain_volume(&self, x: &[f64]) -> f64 {
         let l = Layout::new(&self.grid);
         (0..self.grid.ny())

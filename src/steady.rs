@@ -59,14 +59,14 @@ pub fn steady_state(
 pub struct SteadyFlow {
     /// Surface velocity [m/s].
     pub u_surf: f64,
-    /// Layer thickness ∫ dy [m].
+    /// Layer thickness ∫ dy \[m\].
     pub h: f64,
     /// φ at the base.
     pub phi_bottom: f64,
     /// Fraction of the grains (of the load) at depths where φ_pl is pinned.
     pub clipped_fraction: f64,
     /// Shear stress of the clear fluid between the bed and the top wall,
-    /// η_f u_surf / (h1 - h) [Pa] (0 without a wall).
+    /// η_f u_surf / (h1 - h) \[Pa\] (0 without a wall).
     pub wall_stress: f64,
 }
 

@@ -10,7 +10,7 @@
 /// Parameters of eq. (2.18).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactPressure {
-    /// Elastic modulus E [Pa].
+    /// Elastic modulus E \[Pa\].
     pub e_modulus: f64,
     /// Random close packing φ_rcp [-].
     pub phi_rcp: f64,
@@ -21,11 +21,11 @@ pub struct ContactPressure {
 /// Contact pressure and its partial derivatives.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pc {
-    /// p_c [Pa].
+    /// p_c \[Pa\].
     pub value: f64,
-    /// ∂p_c/∂φ [Pa].
+    /// ∂p_c/∂φ \[Pa\].
     pub d_phi: f64,
-    /// ∂p_c/∂φ_pl [Pa].
+    /// ∂p_c/∂φ_pl \[Pa\].
     pub d_phi_pl: f64,
 }
 

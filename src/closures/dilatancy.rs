@@ -43,7 +43,7 @@ pub struct Dilatancy {
     pub phi_pl_min: f64,
     /// Upper clip of φ_pl.
     pub phi_pl_max: f64,
-    /// Floor on P inside I_v of φ_∞ [Pa].
+    /// Floor on P inside I_v of φ_∞ \[Pa\].
     pub phi_inf_p_floor: f64,
 }
 

@@ -22,7 +22,7 @@ pub struct FluidViscosity {
     pub d_phi: f64,
     /// ∂η_eff/∂‖D^s‖ [Pa s^2] (paper form only).
     pub d_strain: f64,
-    /// ∂η_eff/∂P [s] (paper form only).
+    /// ∂η_eff/∂P \[s\] (paper form only).
     pub d_p: f64,
 }
 

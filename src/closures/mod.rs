@@ -48,7 +48,7 @@ pub struct Material {
     pub rho_f: f64,
     /// Fluid kinematic viscosity νf [m^2 s^-1].
     pub nu_f: f64,
-    /// Grain diameter d [m].
+    /// Grain diameter d \[m\].
     pub d: f64,
 }
 
@@ -88,7 +88,7 @@ pub struct Closures {
     pub nu_max: f64,
     /// Regularisation rate λr of eq. (2.13) [s^-1].
     pub lambda_r: f64,
-    /// Floor on the total particle pressure, P_min [Pa].
+    /// Floor on the total particle pressure, P_min \[Pa\].
     pub p_min: f64,
     /// Packing fraction φ_mG of SedFoam's fluid viscosity and p_∞ forms.
     pub phi_mg: f64,

@@ -12,9 +12,9 @@ pub const GAP_FLOOR: f64 = 1e-3;
 /// Steady shear-induced pressure and partials.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PInf {
-    /// p_∞ [Pa].
+    /// p_∞ \[Pa\].
     pub value: f64,
-    /// ∂p_∞/∂φ [Pa].
+    /// ∂p_∞/∂φ \[Pa\].
     pub d_phi: f64,
     /// ∂p_∞/∂‖D‖ [Pa s].
     pub d_strain: f64,

@@ -58,7 +58,7 @@ const HALO: usize = 2;
 /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
 const UPWIND_WIDTH: f64 = 1e-9;
 
-/// The time-derivative approximation ∂q/∂t ≈ c0 q + hist[q] for one step.
+/// The time-derivative approximation ∂q/∂t ≈ c0 q + hist\[q\] for one step.
 #[derive(Clone, Debug)]
 pub struct Bdf {
     pub c0: f64,
@@ -80,7 +80,7 @@ pub struct Discretisation {
     /// The cell whose mixture equation is replaced by p = 0.
     pub p_ref_cell: (usize, usize),
     /// Particle pressure at or below which the frictional viscosity is
-    /// explicit (see [`Discretisation::freeze_viscosity`]) [Pa].
+    /// explicit (see [`Discretisation::freeze_viscosity`]) \[Pa\].
     pub ghost_pressure: f64,
     /// Velocity over which upwinding switches donor smoothly [m s^-1].
     pub upwind_width: f64,

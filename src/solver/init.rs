@@ -196,7 +196,7 @@ fn illinois<T>(
     (lo, hi)
 }
 
-/// The static equilibrium bed of grain volume `grain_volume` [m] with
+/// The static equilibrium bed of grain volume `grain_volume` \[m\] with
 /// uniform φ_pl at bed-normal gravity `g_normal` = |g| cos θ.
 pub fn static_bed(
     grid: &Grid,

@@ -131,7 +131,7 @@ impl<const N: usize> Lin<N> {
     }
 }
 
-/// Receives Jacobian entries J[row][col] += value.
+/// Receives Jacobian entries `J[row][col]` += value.
 pub trait Sink {
     /// Whether the sink keeps the Jacobian; a residual-only assembly skips
     /// the gradients altogether.

@@ -27,11 +27,11 @@ pub struct StepperOptions {
     /// of the step tolerance.
     pub newton_fraction: f64,
     pub newton_max_iter: usize,
-    /// Smallest step before the run is declared failed [s].
+    /// Smallest step before the run is declared failed \[s\].
     pub dt_min: f64,
-    /// Largest step [s].
+    /// Largest step \[s\].
     pub dt_max: f64,
-    /// First step of a stage [s].
+    /// First step of a stage \[s\].
     pub dt_initial: f64,
     /// Largest growth ratio h_{n+1}/h_n (BDF2 is zero-stable below 1+√2).
     pub max_ratio: f64,
@@ -855,10 +855,10 @@ impl Stepper {
     /// Rescue mode: where the particle pressure is small (a partly filled
     /// surface cell, contact onset), τ = μ P sign(D) is a regularised step
     /// function of the strain rate and Newton can fail at every step size.
-    /// After [`RESCUE_AFTER_FAILURES`] consecutive failures the threshold
+    /// After `RESCUE_AFTER_FAILURES` consecutive failures the threshold
     /// below which ν^s is lagged (explicit, from the predictor) rises by
-    /// [`RESCUE_FACTOR`]; it drops back one level after
-    /// [`RESCUE_HOLD_STEPS`] accepted steps. The lag is a first-order
+    /// `RESCUE_FACTOR`; it drops back one level after
+    /// `RESCUE_HOLD_STEPS` accepted steps. The lag is a first-order
     /// splitting of a stress bounded by μ P ≤ 10 Pa in the few cells
     /// concerned; the local error estimate still controls the step.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
