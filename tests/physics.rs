@@ -54,6 +54,30 @@ fn static_bed_stays_at_rest_in_hydrostatic_balance() {
     assert!(checked > 30, "only {checked} faces in the bed");
 }
 
+/// Over a whole figure-2 run (600 s after the tilt, dense and loose, both
+/// closure sets) the grain volume stays within 1e-12 relative at every
+/// sample (125 cells, so that the four runs take a few seconds).
+#[test]
+fn grain_volume_is_conserved_over_full_runs() {
+    for closures in ["closures=sedfoam", "closures=paper"] {
+        for phi0 in ["bed.phi0=0.562", "bed.phi0=0.592"] {
+            let (_, out) = run(&[phi0, closures, "mesh.cells_y=125", "time.profiles=[]"]);
+            assert_eq!(out.samples.last().unwrap().t, 600.0);
+            let m0 = out.grain_volume_initial;
+            let drift = out
+                .samples
+                .iter()
+                .map(|s| ((s.grain_volume - m0) / m0).abs());
+            let worst = drift.fold(0.0, f64::max);
+            assert!(
+                worst < 1e-12,
+                "{phi0} {closures}: grain volume drifts by {worst:e}"
+            );
+            assert!(((out.grain_volume_final - m0) / m0).abs() < 1e-12);
+        }
+    }
+}
+
 #[test]
 fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
     // Loose: immediate surge, positive basal pore pressure, overshoot.
