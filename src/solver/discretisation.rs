@@ -40,9 +40,9 @@ const GHOST_PRESSURE_FACTOR: f64 = 10.0;
 /// suspension (φ ~ 1e-5, where the physical relaxation K2 φ ‖D‖ is nil)
 /// stays, and its gradient drives a spurious upward jet of ghost grains
 /// (docs/NUMERICS.md §6). At 1e-3 (0.1.0–0.1.8) fine meshes grew a cloud
-/// of grains at φ just above it, lifted by the p_ss they carried; 2e-3
-/// holds on 500–2000 cells and costs the 250-cell bench 3 % more Newton
-/// iterations (1e-2 doubles them).
+/// of grains at φ just above it, lifted by the p_ss they carried; with
+/// 2e-3 no cloud grows on 500–2000 cells, and the bench's five
+/// trajectories take 3 % more Newton iterations (1e-2 doubles them).
 const DRY_PHI: f64 = 2e-3;
 /// Relaxation time of p_ss in dry cells [s]. It must beat the advection of
 /// p_ss out of the surface cell, |u^s_y| / Δy: at 1 ms it did on 250 cells
