@@ -4,6 +4,7 @@
 use dilatant::closures::Closures;
 use dilatant::linalg::{BlockBanded, LinearSolver};
 use dilatant::mesh::Grid;
+use dilatant::numerics::Numerics;
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
 use dilatant::solver::lin::NoJacobian;
@@ -11,7 +12,13 @@ use dilatant::solver::lin::NoJacobian;
 fn main() {
     let grid = Grid::column(250, 0.03, 1.0, 3e-4);
     let c = Closures::montella2021();
-    let d = Discretisation::new(grid.clone(), c.clone(), [4.146, -8.89], true, 1.0);
+    let d = Discretisation::new(
+        grid.clone(),
+        c.clone(),
+        [4.146, -8.89],
+        true,
+        &Numerics::default(),
+    );
     let rows = static_bed(&grid, &c, 0.575, 3.05e-3, 9.81);
     let x = state_from_rows(&d.layout, &rows, 0.575);
     let bdf = Bdf {
@@ -41,14 +48,6 @@ fn main() {
         lin.solve(&mut b).unwrap();
     }
     let tb = t.elapsed().as_secs_f64() / n as f64;
-    if let LinearSolver::Column(b) = &lin {
-        println!("gmres iterations {}", b.last_iterations);
-    }
-    lin.clear();
-    d.assemble(&x, &bdf, &mut ws, &mut r, &mut lin);
-    if let LinearSolver::Column(b) = &lin {
-        println!("extra entries {}", b.extra_entries());
-    }
     println!(
         "residual {:.1} us, assemble {:.1} us, assemble+solve {:.1} us",
         tr * 1e6,

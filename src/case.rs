@@ -17,6 +17,9 @@ use std::fmt;
 use std::path::Path;
 
 use crate::closures::{Closures, ContactPressure, Dilatancy, Form, Material, Rheology, StrainRate};
+use crate::fmt::number;
+use crate::mesh::Grid;
+use crate::numerics::{Check, Numerics, integer, real};
 
 /// A case error: what is wrong, with which key, where.
 #[derive(Debug, Clone, PartialEq)]
@@ -310,44 +313,6 @@ impl Default for TimeCase {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SolverCase {
-    /// Relative local-error tolerance of the adaptive BDF2.
-    pub tolerance: f64,
-    /// Largest time step \[s\].
-    pub dt_max: f64,
-    /// First step of each stage \[s\].
-    pub dt_initial: f64,
-    /// Smallest step before the run is declared failed \[s\].
-    pub dt_min: f64,
-    /// Newton iterations per step attempt.
-    pub newton_max_iter: usize,
-    /// Newton stops when the weighted RMS update is below this fraction of
-    /// the local-error tolerance.
-    pub newton_fraction: f64,
-    /// Within a step attempt, keep the factored Jacobian of the grain-free
-    /// rows above the bed after the first Newton iteration, and, where
-    /// those rows are linear (SedFoam's drag), model their residual along
-    /// the update instead of assembling it (docs/NUMERICS.md §4). Off:
-    /// every row assembled and factored every iteration.
-    pub reuse_clear_fluid: bool,
-}
-
-impl Default for SolverCase {
-    fn default() -> Self {
-        SolverCase {
-            tolerance: 1e-4,
-            dt_max: 2.0,
-            dt_initial: 1e-4,
-            dt_min: 1e-9,
-            newton_max_iter: 20,
-            newton_fraction: 0.01,
-            reuse_clear_fluid: true,
-        }
-    }
-}
-
 /// One run, as read from a case file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -363,7 +328,8 @@ pub struct Case {
     pub bed: Bed,
     pub mesh: MeshCase,
     pub time: TimeCase,
-    pub solver: SolverCase,
+    /// Numerical settings (docs/NUMERICS.md).
+    pub solver: Numerics,
 }
 
 impl Default for Case {
@@ -379,7 +345,7 @@ impl Default for Case {
             bed: Bed::default(),
             mesh: MeshCase::default(),
             time: TimeCase::default(),
-            solver: SolverCase::default(),
+            solver: Numerics::default(),
         }
     }
 }
@@ -387,6 +353,9 @@ impl Default for Case {
 /// Bed packing when a case gives neither `bed.phi0` nor `bed.phi_pl0`: the
 /// densest figure-2 run.
 pub const DEFAULT_PHI0: f64 = 0.592;
+
+/// Width of the periodic column \[m\] (any value: nothing varies along x).
+pub const COLUMN_WIDTH: f64 = 3e-4;
 
 /// Smallest number of cells across the initial bed.
 pub const MIN_BED_CELLS: f64 = 10.0;
@@ -427,16 +396,34 @@ impl Case {
                 message: format!("invalid TOML: {}", e.message()),
             }
         })?;
-        let mut overridden = Vec::new();
+        let base_name = match table.get("name") {
+            Some(toml::Value::String(n)) => n.clone(),
+            _ => sanitise_name(default_name),
+        };
+        // (dotted key, the `--set` item) of every override.
+        let mut overridden: Vec<(String, String)> = Vec::new();
         for item in overrides {
             let key = apply_override(&mut table, item)?;
-            overridden.push(key);
+            overridden.push((key, item.trim().to_string()));
         }
         if !table.contains_key("name") {
-            table.insert("name".into(), toml::Value::String(default_name.into()));
+            table.insert("name".into(), toml::Value::String(base_name.clone()));
         }
-        let locate = |key: String, message: String| {
-            let from_set = touches(&overridden, &key);
+        let keys: Vec<String> = overridden.iter().map(|(k, _)| k.clone()).collect();
+        let locate = |key: String, message: String, depends: &[String]| {
+            let from_set = touches(&keys, &key);
+            // Overrides of the other keys the check read.
+            let causes: Vec<&str> = overridden
+                .iter()
+                .filter(|(k, _)| !touches(std::slice::from_ref(k), &key))
+                .filter(|(k, _)| depends.iter().any(|d| touches(std::slice::from_ref(k), d)))
+                .map(|(_, item)| item.as_str())
+                .collect();
+            let message = if causes.is_empty() {
+                message
+            } else {
+                format!("{message} (with --set {})", causes.join(", --set "))
+            };
             CaseError {
                 origin: if from_set {
                     "--set".into()
@@ -455,7 +442,7 @@ impl Case {
         let mut errors: Vec<CaseError> = Vec::new();
         let mut unknown = Vec::new();
         remove_unknown_keys(&mut table, &schema(), "", &mut unknown);
-        errors.extend(unknown.into_iter().map(|(k, m)| locate(k, m)));
+        errors.extend(unknown.into_iter().map(|(k, m)| locate(k, m, &[])));
         // Serde stops at the first wrong type: remove that key and retry,
         // so that every wrong type is reported.
         let mut typed = None;
@@ -468,7 +455,7 @@ impl Case {
                 Err(e) => {
                     let key = e.path().to_string();
                     let removed = remove_key(&mut table, &key);
-                    errors.push(locate(key, explain_serde(e.into_inner().message())));
+                    errors.push(locate(key, explain_serde(e.into_inner().message()), &[]));
                     if !removed {
                         break;
                     }
@@ -481,14 +468,20 @@ impl Case {
         if case.bed.phi0.is_none() && case.bed.phi_pl0.is_none() {
             case.bed.phi0 = Some(DEFAULT_PHI0);
         }
+        // A variant's description names its overrides instead of the base
+        // case's text, which may state the values they replace.
+        if !overridden.is_empty() && !touches(&keys, "description") {
+            let items: Vec<&str> = overridden.iter().map(|(_, i)| i.as_str()).collect();
+            case.description = format!("variant of {base_name}: {}", items.join(", "));
+        }
         // Keys removed for a wrong type took their defaults: skip range
-        // checks of those defaults.
+        // checks of those defaults, and of checks that read them.
         let bad: Vec<String> = errors.iter().filter_map(|e| e.key.clone()).collect();
         errors.extend(
-            case.validate()
+            case.problems()
                 .into_iter()
-                .filter(|(k, _)| !bad.contains(k))
-                .map(|(k, m)| locate(k, m)),
+                .filter(|p| !bad.contains(&p.key) && !p.depends.iter().any(|d| bad.contains(d)))
+                .map(|p| locate(p.key, p.message, &p.depends)),
         );
         if errors.is_empty() {
             Ok(case)
@@ -497,9 +490,21 @@ impl Case {
         }
     }
 
-    /// The case with every default written out, as TOML.
+    /// The case with every default written out, as TOML; parsed back, it
+    /// gives the same case. (`case.resolved.toml` adds the values a preset
+    /// or the closure set supplies as comments: [`crate::output::resolved_text`].)
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a case always serialises")
+    }
+
+    /// The grid of the case: a single periodic column.
+    pub fn grid(&self) -> Grid {
+        Grid::column(
+            self.mesh.cells_y,
+            self.mesh.height,
+            self.mesh.grading,
+            COLUMN_WIDTH,
+        )
     }
 
     /// The closure model of this case.
@@ -550,184 +555,275 @@ impl Case {
         }
     }
 
-    /// Range and consistency checks: every (dotted key, message) found.
+    /// Range and consistency checks: every problem found, as (dotted key,
+    /// message). A check that depends on other keys runs only when those
+    /// keys are valid themselves, so one bad value gives one error.
     pub fn validate(&self) -> Vec<(String, String)> {
-        let mut errors = Vec::new();
-        let mut check = |r: Result<(), (String, String)>| {
-            if let Err(e) = r {
-                errors.push(e);
+        self.problems()
+            .into_iter()
+            .map(|p| (p.key, p.message))
+            .collect()
+    }
+
+    /// [`Case::validate`] with the keys each check also depends on.
+    fn problems(&self) -> Vec<Problem> {
+        let mut out: Vec<Problem> = Vec::new();
+        let mut check = |r: Check, depends: &[&str]| {
+            if let Err((key, message)) = r {
+                out.push(Problem {
+                    key,
+                    message,
+                    depends: depends.iter().map(|s| s.to_string()).collect(),
+                });
             }
         };
+        // Keys already reported: checks that depend on them are skipped.
         let p = &self.physics;
+        check(real("physics.gravity", p.gravity, 0.1, 100.0), &[]);
+        check(
+            real("physics.slope_deg", p.slope_deg, 0.0, MAX_SLOPE_DEG),
+            &[],
+        );
+        check(real("physics.rho_f", p.rho_f, 100.0, 1e4), &[]);
+        let rho_f_ok = real("", p.rho_f, 100.0, 1e4).is_ok();
+        check(real("physics.rho_s", p.rho_s, 100.0, 3e4), &[]);
+        if rho_f_ok && real("", p.rho_s, 100.0, 3e4).is_ok() && p.rho_s <= p.rho_f {
+            check(
+                Err((
+                    "physics.rho_s".into(),
+                    format!(
+                        "{} must exceed physics.rho_f = {} (grains must sink)",
+                        p.rho_s, p.rho_f
+                    ),
+                )),
+                &["physics.rho_f"],
+            );
+        }
+        check(real("physics.nu_f", p.nu_f, 1e-8, 1e-1), &[]);
+        check(real("physics.d", p.d, 1e-7, 1e-2), &[]);
+        check(
+            real(
+                "physics.permeability_factor",
+                p.permeability_factor,
+                0.01,
+                100.0,
+            ),
+            &[],
+        );
+        check(real("physics.nu_max", p.nu_max, 1e-4, 1e4), &[]);
+        check(real("physics.lambda_r", p.lambda_r, 1e-12, 1e-2), &[]);
+        check(real("physics.p_min", p.p_min, 1e-12, 1e-2), &[]);
+        let c = &self.contact;
+        check(real("contact.phi_rcp", c.phi_rcp, 0.5, 0.74), &[]);
+        let rcp_ok = real("", c.phi_rcp, 0.5, 0.74).is_ok();
+        // Later checks bounded by φ_rcp use the default if it is invalid
+        // (its own error is reported).
+        let rcp = if rcp_ok {
+            c.phi_rcp
+        } else {
+            ContactCase::default().phi_rcp
+        };
+        check(real("contact.e_modulus", c.e_modulus, 1e-6, 1e6), &[]);
         let r = self.rheology.resolve();
-        let rcp = self.contact.phi_rcp;
-        check(positive("physics.gravity", p.gravity));
-        check(range("physics.slope_deg", p.slope_deg, 0.0, 89.0));
-        check(positive("physics.rho_f", p.rho_f));
-        if p.rho_s.is_nan() || p.rho_s <= p.rho_f {
-            check(Err((
-                "physics.rho_s".into(),
-                format!(
-                    "{} must exceed physics.rho_f = {} (grains must sink)",
-                    p.rho_s, p.rho_f
-                ),
-            )));
-        }
-        check(positive("physics.nu_f", p.nu_f));
-        check(positive("physics.d", p.d));
-        check(positive(
-            "physics.permeability_factor",
-            p.permeability_factor,
-        ));
-        check(positive("physics.nu_max", p.nu_max));
-        check(positive("physics.lambda_r", p.lambda_r));
-        check(positive("physics.p_min", p.p_min));
-        check(range("contact.phi_rcp", rcp, 0.3, 0.74));
-        check(positive("contact.e_modulus", self.contact.e_modulus));
-        check(range("rheology.mu_s", r.mu_s, 0.0, 2.0));
-        check(range("rheology.delta_mu", r.delta_mu, 0.0, 2.0));
-        check(positive("rheology.i0", r.i0));
-        check(open_range("rheology.phi_c", r.phi_c, 0.0, rcp));
+        check(real("rheology.mu_s", r.mu_s, 0.0, 2.0), &[]);
+        check(real("rheology.delta_mu", r.delta_mu, 0.0, 2.0), &[]);
+        check(real("rheology.i0", r.i0, 1e-8, 10.0), &[]);
+        check(
+            open_range("rheology.phi_c", r.phi_c, 0.3, rcp),
+            &["contact.phi_rcp"],
+        );
         let dl = &self.dilatancy;
-        check(range("dilatancy.k1", dl.k1, 0.0, 1e3));
-        check(range("dilatancy.k2", dl.k2, 0.0, 1e3));
-        if let Some(c) = dl.delta_clip {
-            check(open_range("dilatancy.delta_clip", c, 0.0, 1.0 + 1e-15));
+        check(real("dilatancy.k1", dl.k1, 0.0, 1e3), &[]);
+        check(real("dilatancy.k2", dl.k2, 0.0, 1e3), &[]);
+        if let Some(clip) = dl.delta_clip {
+            check(real("dilatancy.delta_clip", clip, 1e-3, 1.0), &[]);
         }
-        check(open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.0, rcp));
-        check(open_range(
-            "dilatancy.phi_pl_max",
-            dl.phi_pl_max,
-            dl.phi_pl_min,
-            rcp,
-        ));
+        check(
+            open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.3, rcp),
+            &["contact.phi_rcp"],
+        );
+        let pl_min_ok = open_range("", dl.phi_pl_min, 0.3, rcp).is_ok();
+        if pl_min_ok {
+            check(
+                open_range("dilatancy.phi_pl_max", dl.phi_pl_max, dl.phi_pl_min, rcp),
+                &["dilatancy.phi_pl_min", "contact.phi_rcp"],
+            );
+        }
+        let pl_ok = pl_min_ok && open_range("", dl.phi_pl_max, dl.phi_pl_min, rcp).is_ok();
         let b = &self.bed;
+        check(
+            open_range("bed.phi_top", b.phi_top, 0.0, rcp),
+            &["contact.phi_rcp"],
+        );
+        let top_ok = open_range("", b.phi_top, 0.0, rcp).is_ok();
         match (b.phi0, b.phi_pl0) {
-            (Some(_), Some(_)) => {
-                check(Err((
+            (Some(_), Some(_)) => check(
+                Err((
                     "bed.phi0".into(),
                     "give either bed.phi0 or bed.phi_pl0, not both".into(),
-                )));
-            }
-            (None, None) => {
-                check(Err((
+                )),
+                &["bed.phi_pl0"],
+            ),
+            (None, None) => check(
+                Err((
                     "bed.phi0".into(),
                     "missing: give bed.phi0 (target packing) or bed.phi_pl0".into(),
-                )));
-            }
-            (Some(phi0), None) => check(open_range("bed.phi0", phi0, b.phi_top, rcp)),
-            (None, Some(phi_pl0)) => {
-                check(range("bed.phi_pl0", phi_pl0, dl.phi_pl_min, dl.phi_pl_max))
-            }
+                )),
+                &[],
+            ),
+            (Some(phi0), None) if top_ok => check(
+                open_range("bed.phi0", phi0, b.phi_top, rcp),
+                &["bed.phi_top", "contact.phi_rcp"],
+            ),
+            (None, Some(phi_pl0)) if pl_ok => check(
+                real("bed.phi_pl0", phi_pl0, dl.phi_pl_min, dl.phi_pl_max),
+                &["dilatancy.phi_pl_min", "dilatancy.phi_pl_max"],
+            ),
+            _ => {}
         }
-        check(open_range("bed.phi_top", b.phi_top, 0.0, rcp));
-        check(positive("bed.settle_time", b.settle_time));
-        check(range(
-            "bed.settle_tolerance",
-            b.settle_tolerance,
-            1e-10,
-            0.01,
-        ));
+        check(real("bed.settle_time", b.settle_time, 1e-3, 1e5), &[]);
+        check(
+            real("bed.settle_tolerance", b.settle_tolerance, 1e-10, 0.01),
+            &[],
+        );
         let m = &self.mesh;
-        check(range("mesh.height", m.height, 1e-4, 10.0));
-        check(open_range("mesh.grading", m.grading, 0.1, 10.0));
-        let cells_ok = (1..=100_000).contains(&m.cells_y);
-        if !cells_ok {
-            check(Err((
-                "mesh.cells_y".into(),
-                format!("{} is out of range: valid 1..=100000", m.cells_y),
-            )));
-        }
+        check(real("mesh.height", m.height, 1e-4, 10.0), &[]);
+        check(open_range("mesh.grading", m.grading, 0.1, 10.0), &[]);
+        check(integer("mesh.cells_y", m.cells_y, 1, 100_000), &[]);
+        let geometry_ok = integer("", m.cells_y, 1, 100_000).is_ok()
+            && real("", m.height, 1e-4, 10.0).is_ok()
+            && open_range("", m.grading, 0.1, 10.0).is_ok();
         // The bed is ~M/0.6 thick; the suspension of the settling stage ~M/0.55.
-        check(open_range(
-            "bed.grain_volume",
-            b.grain_volume,
-            0.0,
-            0.5 * m.height * b.phi_top,
-        ));
-        // The static bed is built at φ ≥ φ_pl: the column must hold the
-        // grains at the smallest plastic fraction tried.
-        let phi_pl_low = b.phi_pl0.unwrap_or(dl.phi_pl_min);
-        if b.grain_volume.is_finite() && phi_pl_low * m.height <= b.grain_volume {
-            check(Err((
-                "bed.grain_volume".into(),
-                format!(
-                    "{} m does not fit in the column: at φ_pl = {phi_pl_low} it needs more \
-                     than mesh.height = {} m",
-                    b.grain_volume, m.height
+        check(
+            open_range("bed.grain_volume", b.grain_volume, 0.0, 1.0),
+            &[],
+        );
+        let volume_ok = open_range("", b.grain_volume, 0.0, 1.0).is_ok();
+        if volume_ok && geometry_ok && top_ok {
+            check(
+                open_range(
+                    "bed.grain_volume",
+                    b.grain_volume,
+                    0.0,
+                    0.5 * m.height * b.phi_top,
                 ),
-            )));
+                &["mesh.height", "bed.phi_top"],
+            );
+            // The static bed is built at φ ≥ φ_pl: the column must hold the
+            // grains at the smallest plastic fraction tried.
+            let phi_pl_low = b.phi_pl0.unwrap_or(dl.phi_pl_min);
+            if pl_ok && phi_pl_low * m.height <= b.grain_volume {
+                check(
+                    Err((
+                        "bed.grain_volume".into(),
+                        format!(
+                            "{} m does not fit in the column: at φ_pl = {phi_pl_low} it needs \
+                             more than mesh.height = {} m",
+                            b.grain_volume, m.height
+                        ),
+                    )),
+                    &["mesh.height", "dilatancy.phi_pl_min", "bed.phi_pl0"],
+                );
+            }
         }
         let bed = b.grain_volume / 0.6;
-        let geometry_ok =
-            cells_ok && (1e-4..=10.0).contains(&m.height) && m.grading > 0.1 && m.grading < 10.0;
-        let smallest = if geometry_ok {
-            crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
+        if geometry_ok && volume_ok {
+            let largest = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
                 .faces()
                 .windows(2)
                 .map(|w| w[1] - w[0])
-                .fold(0.0, f64::max)
-        } else {
-            f64::NAN
-        };
-        let cells = bed / smallest;
-        if geometry_ok && cells < MIN_BED_CELLS {
-            let need = (m.cells_y as f64 * MIN_BED_CELLS / cells).ceil();
-            check(Err((
-                "mesh.cells_y".into(),
-                format!(
-                    "{} is too coarse: the bed (~{:.2} mm) spans only {cells:.1} cells; \
-                     need at least {MIN_BED_CELLS} (mesh.cells_y >= {need})",
-                    m.cells_y,
-                    bed * 1e3
-                ),
-            )));
-        }
-        if p.d > bed {
-            check(Err((
-                "physics.d".into(),
-                format!("{} m is larger than the bed ({bed:.2e} m)", p.d),
-            )));
-        }
-        let t = &self.time;
-        check(positive("time.end", t.end));
-        check(positive("time.sample_interval", t.sample_interval));
-        check(positive("time.checkpoint_interval", t.checkpoint_interval));
-        for (k, &tp) in t.profiles.iter().enumerate() {
-            if tp.is_finite() && tp > t.end {
-                check(Err((
-                    "time.profiles".into(),
-                    format!(
-                        "entry {k} = {tp} s is after time.end = {} s: remove it \
-                         (e.g. --set 'time.profiles=[...]')",
-                        t.end
-                    ),
-                )));
-            } else if !(tp.is_finite() && tp >= 0.0) {
-                check(Err((
-                    "time.profiles".into(),
-                    format!("entry {k} = {tp} is out of range: valid [0, time.end]"),
-                )));
+                .fold(0.0, f64::max);
+            let cells = bed / largest;
+            if cells < MIN_BED_CELLS {
+                let need = (m.cells_y as f64 * MIN_BED_CELLS / cells).ceil();
+                check(
+                    Err((
+                        "mesh.cells_y".into(),
+                        format!(
+                            "{} is too coarse: the bed (~{:.2} mm) spans only {cells:.1} \
+                             cells; need at least {MIN_BED_CELLS} (mesh.cells_y >= {need})",
+                            m.cells_y,
+                            bed * 1e3
+                        ),
+                    )),
+                    &["bed.grain_volume", "mesh.height", "mesh.grading"],
+                );
             }
         }
-        let s = &self.solver;
-        check(range("solver.tolerance", s.tolerance, 1e-10, 0.1));
-        check(positive("solver.dt_max", s.dt_max));
-        check(positive("solver.dt_min", s.dt_min));
-        check(range("solver.dt_initial", s.dt_initial, s.dt_min, s.dt_max));
-        check(range(
-            "solver.newton_fraction",
-            s.newton_fraction,
-            1e-6,
-            1.0,
-        ));
-        if s.newton_max_iter < 2 || s.newton_max_iter > 100 {
-            check(Err((
-                "solver.newton_max_iter".into(),
-                format!("{} is out of range: valid 2..=100", s.newton_max_iter),
-            )));
+        if volume_ok && real("", p.d, 1e-7, 1e-2).is_ok() && p.d > bed {
+            check(
+                Err((
+                    "physics.d".into(),
+                    format!("{} m is larger than the bed ({bed:.2e} m)", p.d),
+                )),
+                &["bed.grain_volume"],
+            );
         }
-        errors
+        let t = &self.time;
+        check(real("time.end", t.end, 1e-9, 1e7), &[]);
+        check(
+            real("time.sample_interval", t.sample_interval, 1e-6, 1e6),
+            &[],
+        );
+        check(
+            real("time.checkpoint_interval", t.checkpoint_interval, 1e-6, 1e7),
+            &[],
+        );
+        for (k, &tp) in t.profiles.iter().enumerate() {
+            if !(tp.is_finite() && tp >= 0.0) {
+                check(
+                    Err((
+                        "time.profiles".into(),
+                        format!(
+                            "entry {} = {tp} is out of range: valid numbers >= 0 \
+                             (times after the tilt, s)",
+                            k + 1
+                        ),
+                    )),
+                    &[],
+                );
+            }
+        }
+        if !valid_name(&self.name) {
+            check(
+                Err((
+                    "name".into(),
+                    format!(
+                        "{:?} is not a valid run name: it names the directory runs/<name>, so it \
+                         must be one path component of letters, digits and {NAME_PUNCTUATION} \
+                         (not starting with '.', at most {MAX_NAME} characters)",
+                        self.name
+                    ),
+                )),
+                &[],
+            );
+        }
+        for (key, message) in self.solver.validate() {
+            check(Err((key, message)), &[]);
+        }
+        out
+    }
+
+    /// Things in a valid case that will not happen as written (output
+    /// requests that are dropped).
+    pub fn warnings(&self) -> Vec<String> {
+        let t = &self.time;
+        let late: Vec<String> = t
+            .profiles
+            .iter()
+            .enumerate()
+            .filter(|(_, tp)| tp.is_finite() && **tp > t.end)
+            .map(|(k, tp)| format!("entry {} = {tp} s", k + 1))
+            .collect();
+        if late.is_empty() {
+            Vec::new()
+        } else {
+            vec![format!(
+                "time.profiles: {} after time.end = {} s: not written",
+                late.join(", "),
+                t.end
+            )]
+        }
     }
 
     /// Bed-normal and down-slope gravity after the tilt, [g_x, g_y].
@@ -738,34 +834,67 @@ impl Case {
     }
 }
 
-fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err((key.into(), format!("{v} is out of range: must be > 0")))
-    }
-}
-
-fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
-    if v.is_finite() && (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err((
-            key.into(),
-            format!("{v} is out of range: valid [{lo}, {hi}]"),
-        ))
-    }
-}
-
-fn open_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
+fn open_range(key: &str, v: f64, lo: f64, hi: f64) -> Check {
     if v.is_finite() && v > lo && v < hi {
         Ok(())
     } else {
         Err((
             key.into(),
-            format!("{v} is out of range: valid ({lo}, {hi})"),
+            format!(
+                "{} is out of range: valid numbers in ({}, {})",
+                number(v),
+                number(lo),
+                number(hi)
+            ),
         ))
     }
+}
+
+/// A validation problem: the key it is reported on and the other keys the
+/// check read (an override of any of them is named in the error).
+struct Problem {
+    key: String,
+    message: String,
+    depends: Vec<String>,
+}
+
+/// Steepest slope accepted \[degrees\].
+pub const MAX_SLOPE_DEG: f64 = 40.0;
+
+/// Longest run name.
+pub const MAX_NAME: usize = 120;
+
+/// Characters besides letters and digits allowed in a run name.
+pub const NAME_PUNCTUATION: &str = "._-+=@,";
+
+/// Whether `name` is a safe single path component.
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= MAX_NAME
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || NAME_PUNCTUATION.contains(c))
+}
+
+/// `raw` made a valid run name: other characters become `_`, a leading
+/// dot is dropped, an empty result is `case`.
+pub fn sanitise_name(raw: &str) -> String {
+    let mut s: String = raw
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || NAME_PUNCTUATION.contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    while s.starts_with('.') {
+        s.remove(0);
+    }
+    s.truncate(MAX_NAME);
+    if s.is_empty() { "case".into() } else { s }
 }
 
 /// Most wrong-type errors collected from one case.
@@ -859,13 +988,31 @@ fn unknown_key_message(bad: &str, candidates: &[&str]) -> String {
 fn explain_serde(message: &str) -> String {
     // "unknown field `slop_deg`, expected one of `slope_deg`, `gravity`, ..."
     let Some(rest) = message.strip_prefix("unknown field `") else {
-        return message.to_string();
+        return plain_types(message);
     };
     let Some((bad, expected)) = rest.split_once('`') else {
-        return message.to_string();
+        return plain_types(message);
     };
     let candidates: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
     unknown_key_message(bad, &candidates)
+}
+
+/// Serde's type names in words a case author uses.
+fn plain_types(message: &str) -> String {
+    let mut m = message.to_string();
+    for (rust, plain) in [
+        ("expected usize", "expected an integer >= 0"),
+        ("expected u64", "expected an integer >= 0"),
+        ("expected u32", "expected an integer >= 0"),
+        ("expected i32", "expected an integer"),
+        ("expected i64", "expected an integer"),
+        ("expected f64", "expected a number"),
+        ("floating point", "number"),
+        ("expected a sequence", "expected a list, e.g. [1.0, 2.0]"),
+    ] {
+        m = m.replace(rust, plain);
+    }
+    m
 }
 
 /// Applies `KEY=VALUE` to the table; returns the dotted key.

@@ -10,9 +10,12 @@
 
 pub mod case;
 pub mod closures;
-pub mod debug;
+pub mod diagnostics;
+pub mod driver;
+pub mod fmt;
 pub mod linalg;
 pub mod mesh;
+pub mod numerics;
 pub mod output;
 pub mod simulation;
 pub mod solver;

@@ -1,6 +1,9 @@
 //! `dilatant`: command line.
 //!
-//! Exit codes: 0 success, 1 the run failed (diverged), 2 bad input,
+//! Exit codes: 0 success, 1 the run failed (diverged; the message names
+//! field, cell and time), 2 bad input (a case, a checkpoint or a run
+//! directory that cannot be used; nothing is written), 3 an I/O failure
+//! (a file could not be written: outputs written before are intact),
 //! 130 interrupted (outputs up to the interrupt are written).
 
 use std::path::{Path, PathBuf};
@@ -11,8 +14,9 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use dilatant::case::Case;
-use dilatant::output::{CHECKPOINT_FILE, RunDir, RunDirError};
-use dilatant::simulation::{Checkpoint, Observer, Simulation, Stage, Stop};
+use dilatant::driver::{self, Monitor, Options};
+use dilatant::simulation::{RunError, Silent, Simulation, Stage, Stop};
+use dilatant::solver::stepper::Trace;
 
 #[derive(Parser)]
 #[command(
@@ -31,14 +35,15 @@ enum Command {
         /// Case file (TOML); optional with --resume (the checkpoint holds it).
         #[arg(required_unless_present = "resume")]
         case: Option<PathBuf>,
-        /// Continue the run whose checkpoint is in DIR (bit-identical to an
-        /// uninterrupted run).
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "set"])]
+        /// Continue the run in DIR from its checkpoint (bit-identical to an
+        /// uninterrupted run); with `--set time.end=T`, extend a finished run.
+        #[arg(long, value_name = "DIR", conflicts_with = "out")]
         resume: Option<PathBuf>,
         /// Overwrite an output directory that holds another case's results.
         #[arg(long)]
         force: bool,
-        /// Output directory [default: runs/<case name>/].
+        /// Output directory [default: runs/<name>, or runs/<name>@<key>=<value>...
+        /// for a variant made with --set].
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override a case key by dotted path, e.g. physics.slope_deg=28.
@@ -47,6 +52,12 @@ enum Command {
         /// No progress bar or report.
         #[arg(long)]
         quiet: bool,
+        /// Developer diagnostics on stderr: a comma-separated list of
+        /// newton[=T] (Newton iterations from t = T), cells (with newton: the
+        /// cells around the largest update), error (the local error of every
+        /// attempt), fail (every failed Newton attempt).
+        #[arg(long, value_name = "ITEMS")]
+        trace: Option<String>,
     },
     /// Validate a case without running it.
     Check {
@@ -68,6 +79,9 @@ enum Command {
 /// The benchmark case (also `cases/fig2_phi0_0.592.toml`).
 const BENCH_CASE: &str = include_str!("../cases/fig2_phi0_0.592.toml");
 
+/// Exit code of an I/O failure.
+const EXIT_IO: u8 = 3;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
@@ -78,35 +92,35 @@ fn main() -> ExitCode {
             out,
             set,
             quiet,
-        } => match resume {
-            Some(dir) => resume_run(case.as_deref(), &dir, quiet),
-            None => run(
-                case.as_deref().expect("clap: case or --resume"),
-                out,
-                &set,
-                quiet,
+            trace,
+        } => {
+            let trace = match trace.as_deref().map(Trace::parse).transpose() {
+                Ok(t) => t.unwrap_or_default(),
+                Err(e) => return bad_input(&e),
+            };
+            let opts = Options {
                 force,
-            ),
-        },
-        Command::Check { case, set } => match Case::load(&case, &set) {
-            Ok(c) => {
-                let sim = Simulation::new(c);
-                match sim.plastic_fraction() {
-                    Ok(phi_pl) => {
-                        println!(
-                            "{}: ok ({}; φ_pl,0 = {phi_pl:.5}, {} cells, {} s after the tilt)",
-                            case.display(),
-                            sim.case.name,
-                            sim.case.mesh.cells_y,
-                            sim.case.time.end
-                        );
-                        ExitCode::SUCCESS
-                    }
-                    Err(e) => bad_input(&format!("{}: {e}", case.display())),
-                }
+                trace,
+                ..Options::default()
+            };
+            let flag = opts.interrupt.clone();
+            if let Err(e) =
+                ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+            {
+                eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
             }
-            Err(e) => bad_input(&e.to_string()),
-        },
+            match resume {
+                Some(dir) => resume_run(case.as_deref(), &dir, &set, quiet, &opts),
+                None => run(
+                    case.as_deref().expect("clap: case or --resume"),
+                    out,
+                    &set,
+                    quiet,
+                    &opts,
+                ),
+            }
+        }
+        Command::Check { case, set } => check(&case, &set),
         Command::Bench { end, set } => bench(end, &set),
     }
 }
@@ -116,17 +130,48 @@ fn bad_input(message: &str) -> ExitCode {
     ExitCode::from(2)
 }
 
-/// Progress bar on a terminal; nothing otherwise. Writes checkpoints when
-/// it has a run directory.
+fn run_error(e: &RunError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(match e {
+        RunError::BadInput(_) => 2,
+        RunError::Io(_) => EXIT_IO,
+    })
+}
+
+fn check(path: &Path, set: &[String]) -> ExitCode {
+    let case = match Case::load(path, set) {
+        Ok(c) => c,
+        Err(e) => return bad_input(&e.to_string()),
+    };
+    for w in case.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let sim = Simulation::new(case);
+    match sim.plastic_fraction() {
+        Ok(phi_pl) => {
+            println!(
+                "{}: ok ({}; φ_pl,0 = {phi_pl:.5}, {} cells, {} s after the tilt)",
+                path.display(),
+                sim.case.name,
+                sim.case.mesh.cells_y,
+                sim.case.time.end
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => bad_input(&format!("{}: {e}", path.display())),
+    }
+}
+
+/// Progress bar on a terminal; warnings on stderr.
 struct Progress {
     bar: Option<ProgressBar>,
     stage: Option<Stage>,
-    dir: Option<RunDir>,
+    quiet: bool,
 }
 
 impl Progress {
-    fn new(show: bool) -> Progress {
-        let bar = (show && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
+    fn new(quiet: bool) -> Progress {
+        let bar = (!quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
             let bar = ProgressBar::new(1000);
             bar.set_style(
                 ProgressStyle::with_template("{prefix:>10} [{bar:40}] {msg} ETA {eta}")
@@ -138,21 +183,12 @@ impl Progress {
         Progress {
             bar,
             stage: None,
-            dir: None,
+            quiet,
         }
     }
 }
 
-impl Observer for Progress {
-    fn checkpoint(&mut self, c: &Checkpoint) -> Result<(), String> {
-        match &self.dir {
-            Some(d) => d
-                .write_checkpoint(c)
-                .map_err(|e| format!("cannot write a checkpoint in {}: {e}", d.dir.display())),
-            None => Ok(()),
-        }
-    }
-
+impl Monitor for Progress {
     fn progress(&mut self, stage: Stage, t: f64, t_end: f64, dt: f64) {
         let Some(bar) = &self.bar else { return };
         if self.stage != Some(stage) {
@@ -163,151 +199,131 @@ impl Observer for Progress {
                 Stage::Avalanche => "avalanche",
             });
         }
-        bar.set_position((1000.0 * t / t_end) as u64);
+        bar.set_position((1000.0 * t / t_end).min(1000.0) as u64);
         bar.set_message(format!("t = {t:.2} / {t_end} s, Δt = {dt:.2e} s"));
+    }
+
+    fn warning(&mut self, message: &str) {
+        if self.quiet {
+            return;
+        }
+        match &self.bar {
+            Some(bar) => bar.suspend(|| eprintln!("warning: {message}")),
+            None => eprintln!("warning: {message}"),
+        }
     }
 }
 
-fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool, force: bool) -> ExitCode {
+fn run(path: &Path, out: Option<PathBuf>, set: &[String], quiet: bool, opts: &Options) -> ExitCode {
     let case = match Case::load(path, set) {
         Ok(c) => c,
         Err(e) => return bad_input(&e.to_string()),
     };
-    let dir = out.unwrap_or_else(|| Path::new("runs").join(&case.name));
-    let sim = Simulation::new(case);
-    if let Err(e) = sim.plastic_fraction() {
-        return bad_input(&format!("{}: {e}", path.display()));
-    }
-    let run_dir = match RunDir::create(&dir, &sim, force) {
-        Ok(d) => d,
-        Err(e @ RunDirError::OtherCase(_)) => return bad_input(&e.to_string()),
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    if let Err(e) = run_dir.write_case(&sim) {
-        eprintln!("error: cannot write to {}: {e}", dir.display());
-        return ExitCode::from(1);
-    }
-    execute(&sim, run_dir, None, quiet)
+    let dir = out.unwrap_or_else(|| driver::default_dir(&case, set));
+    let mut progress = Progress::new(quiet);
+    let report = driver::run(case, &dir, opts, &mut progress);
+    finish(report, progress, quiet)
 }
 
-fn resume_run(case: Option<&Path>, dir: &Path, quiet: bool) -> ExitCode {
-    let run_dir = RunDir::open(dir);
-    let checkpoint = match run_dir.read_checkpoint() {
-        Ok(c) => c,
-        Err(e) => return bad_input(&e),
-    };
+fn resume_run(
+    case: Option<&Path>,
+    dir: &Path,
+    set: &[String],
+    quiet: bool,
+    opts: &Options,
+) -> ExitCode {
+    // A resume may change time.end only (to extend the run).
+    let mut end = None;
+    for item in set {
+        let parsed = item
+            .split_once('=')
+            .filter(|(k, _)| k.trim() == "time.end")
+            .map(|(_, v)| v.trim().parse::<f64>());
+        match parsed {
+            Some(Ok(t)) => end = Some(t),
+            Some(Err(_)) => {
+                return bad_input(&format!("--set: `time.end`: `{item}`: expected a number"));
+            }
+            None => {
+                return bad_input(&format!(
+                    "--set {item}: a resumed run keeps its case; only time.end may change \
+                     (to extend it)"
+                ));
+            }
+        }
+    }
     let case = match case {
         Some(path) => match Case::load(path, &[]) {
-            Ok(c) => c,
+            Ok(c) => Some(c),
             Err(e) => return bad_input(&e.to_string()),
         },
-        None => match Case::parse(
-            &checkpoint.case,
-            &dir.join(CHECKPOINT_FILE).display().to_string(),
-            "case",
-            &[],
-        ) {
-            Ok(c) => c,
-            Err(e) => return bad_input(&format!("the checkpoint's case is not valid: {e}")),
-        },
+        None => None,
     };
-    let sim = Simulation::new(case);
     if !quiet {
-        println!(
-            "resuming {} at t = {} s after the tilt",
-            sim.case.name, checkpoint.stepper.t
-        );
+        println!("resuming the run in {}", dir.display());
     }
-    execute(&sim, run_dir, Some(checkpoint), quiet)
+    let mut progress = Progress::new(quiet);
+    let report = driver::resume(dir, case, end, opts, &mut progress);
+    finish(report, progress, quiet)
 }
 
-fn execute(sim: &Simulation, run_dir: RunDir, resume: Option<Checkpoint>, quiet: bool) -> ExitCode {
-    let dir = run_dir.dir.clone();
-    let flag = sim.interrupt.clone();
-    if let Err(e) =
-        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
-    {
-        eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
-    }
-    let start = Instant::now();
-    let mut progress = Progress::new(!quiet);
-    progress.dir = Some(RunDir::open(&dir));
-    let outcome = match sim.run_from(&mut progress, resume) {
-        Ok(o) => o,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(if e.contains("checkpoint") { 2 } else { 1 });
-        }
-    };
+fn finish(report: Result<driver::Report, RunError>, progress: Progress, quiet: bool) -> ExitCode {
     if let Some(bar) = &progress.bar {
         bar.finish_and_clear();
     }
-    let wall = start.elapsed().as_secs_f64();
-    let summary = match run_dir.write_outcome(sim, &outcome, wall) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: cannot write outputs to {}: {e}", dir.display());
-            return ExitCode::from(1);
-        }
+    let report = match report {
+        Ok(r) => r,
+        Err(e) => return run_error(&e),
     };
+    let s = &report.summary;
+    let dir = report.dir.display();
+    let num =
+        |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
     if !quiet {
         println!(
-            "{}: φ_pl,0 = {:.5}, φ0 = {:.5}, h0 = {:.3} mm; t = {} s after the tilt in {} steps \
+            "{}: φ_pl,0 = {:.5}, φ0 = {}, h0 = {} mm; t = {} s after the tilt in {} steps \
              ({} settling), {:.2} s wall",
-            summary.name,
-            summary.phi_pl0,
-            summary.phi0,
-            summary.h0 * 1e3,
-            summary.t_final,
-            summary.steps,
-            summary.settle_steps,
-            wall
+            s.name,
+            s.phi_pl0,
+            num(s.phi0, 5),
+            num(s.h0.map(|h| h * 1e3), 3),
+            s.t_final,
+            s.steps,
+            s.settle_steps,
+            s.wall_seconds
         );
         println!(
-            "  v*_surf final {:.5} (max {:.5} at t = {:.1} s), p_bottom in [{:.3}, {:.3}] Pa; \
+            "  v*_surf final {} (max {} at t = {} s), p_bottom in [{}, {}] Pa; \
              steady v* {} (closed form), {} (in this column)",
-            summary.u_surf_star_final,
-            summary.u_surf_star_max,
-            summary.t_u_surf_max,
-            summary.p_bottom_min,
-            summary.p_bottom_max,
-            summary
-                .steady_u_surf_star
+            num(s.u_surf_star_final, 5),
+            num(s.u_surf_star_max, 5),
+            num(s.t_u_surf_max, 1),
+            num(s.p_bottom_min, 3),
+            num(s.p_bottom_max, 3),
+            s.steady_u_surf_star
                 .map_or("none (below yield)".into(), |v| format!("{v:.5}")),
-            summary
-                .steady_u_surf_star_column
-                .map_or("none".into(), |v| format!("{v:.5}"))
+            num(s.steady_u_surf_star_column, 5),
         );
-        println!("  outputs in {}", dir.display());
+        println!("  outputs in {dir}");
     }
-    match outcome.stopped {
-        None => {
-            // A finished run needs no checkpoint.
-            let _ = std::fs::remove_file(dir.join(CHECKPOINT_FILE));
-            ExitCode::SUCCESS
-        }
+    match report.stopped {
+        None => ExitCode::SUCCESS,
         Some(Stop::Interrupted { t }) => {
-            let when = if outcome.samples.is_empty() {
+            let when = if s.steps == 0 && s.t_final == 0.0 {
                 "during the settling stage".to_string()
             } else {
                 format!("at t = {t} s after the tilt")
             };
             eprintln!(
-                "interrupted {when}; outputs so far are in {d}\n  \
-                 continue with: dilatant run --resume {d}",
-                d = dir.display()
+                "interrupted {when}; outputs so far are in {dir}\n  \
+                 continue with: dilatant run --resume {dir}"
             );
             ExitCode::from(130)
         }
         Some(Stop::Failed { error, stage }) => {
             eprintln!(
                 "error: the run failed in the {stage:?} stage: {error}\n  \
-                 state at failure: {} (last good state: {})",
-                dir.join("failure_state.csv").display(),
-                dir.join(CHECKPOINT_FILE).display()
+                 state at failure: {dir}/failure_state.csv (last good state: {dir}/checkpoint.json)"
             );
             ExitCode::from(1)
         }
@@ -333,23 +349,13 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     let cells = case.mesh.cells_y;
     let sim = Simulation::new(case);
     let start = Instant::now();
-    let outcome = match sim.run(&mut Progress::new(false)) {
+    let outcome = match sim.run(&mut Silent) {
         Ok(o) => o,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
+        Err(e) => return run_error(&e),
     };
     let wall = start.elapsed().as_secs_f64();
     let total = outcome.stats.plus(&outcome.initial.settle_stats);
     let steps = total.steps;
-    let (newton, jacobians, partial, residuals, windows) = (
-        total.newton_iterations,
-        total.jacobians,
-        total.partial_jacobians,
-        total.residuals,
-        total.window_residuals,
-    );
     let rejected = total.rejected_error + total.rejected_newton;
     println!(
         "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
@@ -357,12 +363,16 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     );
     println!(
         "wall {wall:.3} s; steps {steps} ({} settling), {rejected} rejected; \
-         Newton iterations {newton}; Jacobians {jacobians} ({partial} partial), residuals {residuals} \
-         (+{windows} windowed); \
+         Newton iterations {}; Jacobians {} ({} partial), residuals {} (+{} windowed); \
          {:.0} ns per cell-step; {:.0} ns per cell-Newton-iteration",
         outcome.initial.settle_steps,
+        total.newton_iterations,
+        total.jacobians,
+        total.partial_jacobians,
+        total.residuals,
+        total.window_residuals,
         wall * 1e9 / (steps as f64 * cells as f64),
-        wall * 1e9 / (newton as f64 * cells as f64)
+        wall * 1e9 / (total.newton_iterations as f64 * cells as f64)
     );
     let p_min = outcome
         .samples
@@ -372,7 +382,10 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     if let Some(last) = outcome.samples.last() {
         println!(
             "phi0 {:.5}, h0 {:.4e} m; p_bottom min {p_min:.4} Pa; u_surf* at {} s {:.6}",
-            outcome.initial.phi0, outcome.initial.h0, last.t, last.u_surf_star
+            outcome.initial.phi0.unwrap_or(f64::NAN),
+            outcome.initial.h0.unwrap_or(f64::NAN),
+            last.t,
+            last.u_surf_star.unwrap_or(f64::NAN)
         );
     }
     match outcome.stopped {

@@ -1,39 +1,58 @@
 //! Run outputs: `case.resolved.toml`, `timeseries.csv`, `profiles.csv`,
-//! `summary.json`, and a state dump when a run fails.
+//! `summary.json`, `checkpoint.json`, and a state dump when a run fails
+//! (every file and column: docs/OUTPUTS.md).
 //!
 //! Every file is written to a temporary name in the same directory and
 //! renamed into place, so a reader never sees a half-written file and an
-//! interrupted write leaves the previous version intact.
+//! interrupted write leaves the previous version intact. A run holds a lock
+//! on its directory ([`RunDir`]) while it writes there.
 
+use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::simulation::{Checkpoint, Outcome, Profile, Sample, Simulation, Stop};
+use crate::case::Case;
+use crate::diagnostics::{Profile, Sample};
+use crate::simulation::{CHECKPOINT_VERSION, Checkpoint, Outcome, Simulation, Stop};
+
+/// Version of the output format: the files, their columns and their
+/// meaning (CHANGELOG.md lists what changed).
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The git commit of the build (`unknown` outside a git checkout).
+pub const COMMIT: &str = env!("DILATANT_COMMIT");
+
+/// Hash of the build's sources.
+pub const SOURCE_HASH: &str = env!("DILATANT_SOURCE_HASH");
 
 /// Header of `timeseries.csv`.
-pub const TIMESERIES_HEADER: [&str; 14] = [
+pub const TIMESERIES_HEADER: [&str; 17] = [
     "t",
     "t_star",
+    "h_bed",
     "u_surf",
     "u_surf_star",
-    "u_surf_sedfoam",
+    "phi_mean",
+    "iv_mean",
+    "phi_max",
     "p_bottom",
     "p_bottom_star",
     "p_bottom_cell5",
-    "h_bed",
-    "phi_mean",
-    "iv_mean",
+    "h_bed_paper",
+    "u_surf_paper",
+    "u_surf_sedfoam",
     "grain_volume",
     "dt",
     "steps",
 ];
 
 /// Header of `profiles.csv` (long format: one row per time and cell).
-pub const PROFILE_HEADER: [&str; 17] = [
+pub const PROFILE_HEADER: [&str; 18] = [
     "t",
     "t_star",
+    "cell",
     "y",
     "phi",
     "phi_pl",
@@ -46,9 +65,9 @@ pub const PROFILE_HEADER: [&str; 17] = [
     "p_contact",
     "p_shear",
     "p_particle_excess",
+    "strain_rate",
     "iv",
     "delta",
-    "cell",
 ];
 
 /// Writes `contents` to `path` through a temporary file and a rename.
@@ -60,7 +79,7 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = File::create(&tmp)?;
         f.write_all(contents)?;
         f.sync_all()
     })();
@@ -70,7 +89,7 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
     }
     std::fs::rename(&tmp, path)?;
     // Make the rename durable (best effort: not every filesystem allows it).
-    if let Ok(d) = std::fs::File::open(dir) {
+    if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();
     }
     Ok(())
@@ -78,86 +97,162 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
 
 /// Name of the checkpoint file in a run directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+/// Name of the lock file in a run directory.
+pub const LOCK_FILE: &str = ".lock";
 
-fn fmt(v: f64) -> String {
-    // Shortest representation that round-trips: bit-exact, deterministic.
-    format!("{v:e}")
+pub use crate::fmt::{DIGITS, number};
+
+/// An optional number: empty when `None`.
+fn opt(v: Option<f64>) -> String {
+    v.map(number).unwrap_or_default()
 }
 
-pub fn timeseries_csv(samples: &[Sample]) -> Vec<u8> {
+/// One CSV record, as the csv crate writes it.
+fn record(row: &[String]) -> Vec<u8> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(TIMESERIES_HEADER).expect("in memory");
-    for s in samples {
+    w.write_record(row).expect("in memory");
+    w.into_inner().expect("in memory")
+}
+
+fn timeseries_row(s: &Sample) -> Vec<String> {
+    vec![
+        number(s.t),
+        number(s.t_star),
+        opt(s.h_bed),
+        opt(s.u_surf),
+        opt(s.u_surf_star),
+        opt(s.phi_mean),
+        opt(s.iv_mean),
+        number(s.phi_max),
+        number(s.p_bottom),
+        number(s.p_bottom_star),
+        number(s.p_bottom_cell5),
+        opt(s.h_bed_paper),
+        opt(s.u_surf_paper),
+        opt(s.u_surf_sedfoam),
+        number(s.grain_volume),
+        number(s.dt),
+        s.steps.to_string(),
+    ]
+}
+
+fn profile_rows(p: &Profile) -> Vec<u8> {
+    let mut out = Vec::new();
+    for j in 0..p.y.len() {
         let row = [
-            fmt(s.t),
-            fmt(s.t_star),
-            fmt(s.u_surf),
-            fmt(s.u_surf_star),
-            fmt(s.u_surf_sedfoam),
-            fmt(s.p_bottom),
-            fmt(s.p_bottom_star),
-            fmt(s.p_bottom_cell5),
-            fmt(s.h_bed),
-            fmt(s.phi_mean),
-            fmt(s.iv_mean),
-            fmt(s.grain_volume),
-            fmt(s.dt),
-            s.steps.to_string(),
+            number(p.t),
+            number(p.t_star),
+            j.to_string(),
+            number(p.y[j]),
+            number(p.phi[j]),
+            opt(p.phi_pl[j]),
+            opt(p.us_x[j]),
+            opt(p.us_y[j]),
+            number(p.uf_x[j]),
+            number(p.uf_y[j]),
+            number(p.p[j]),
+            number(p.p_particle[j]),
+            number(p.p_contact[j]),
+            number(p.p_shear[j]),
+            number(p.p_particle_excess[j]),
+            opt(p.strain_rate[j]),
+            opt(p.iv[j]),
+            opt(p.delta[j]),
         ];
-        w.write_record(&row).expect("in memory");
+        out.extend(record(&row));
     }
-    w.into_inner().expect("in memory")
+    out
 }
 
+/// `timeseries.csv` of `samples`.
+pub fn timeseries_csv(samples: &[Sample]) -> Vec<u8> {
+    CsvCache::default().timeseries(samples).to_vec()
+}
+
+/// `profiles.csv` of `profiles`.
 pub fn profiles_csv(profiles: &[Profile]) -> Vec<u8> {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(PROFILE_HEADER).expect("in memory");
-    for p in profiles {
-        for j in 0..p.y.len() {
-            let row = [
-                fmt(p.t),
-                fmt(p.t_star),
-                fmt(p.y[j]),
-                fmt(p.phi[j]),
-                fmt(p.phi_pl[j]),
-                fmt(p.us_x[j]),
-                fmt(p.us_y[j]),
-                fmt(p.uf_x[j]),
-                fmt(p.uf_y[j]),
-                fmt(p.p[j]),
-                fmt(p.p_particle[j]),
-                fmt(p.p_contact[j]),
-                fmt(p.p_shear[j]),
-                fmt(p.p_particle_excess[j]),
-                fmt(p.iv[j]),
-                fmt(p.delta[j]),
-                j.to_string(),
-            ];
-            w.write_record(&row).expect("in memory");
-        }
-    }
-    w.into_inner().expect("in memory")
+    CsvCache::default().profiles(profiles).to_vec()
 }
 
-/// `summary.json`.
+/// The text of a CSV file whose rows only grow (the time series and the
+/// profiles of a run): rows are formatted once, not at every flush.
+#[derive(Default)]
+pub struct CsvCache {
+    /// Items formatted, and the time of the last one (a check that the
+    /// items are the same run's).
+    items: usize,
+    last_t: f64,
+    bytes: Vec<u8>,
+}
+
+impl CsvCache {
+    fn extend<T>(
+        &mut self,
+        items: &[T],
+        header: &[&str],
+        t: impl Fn(&T) -> f64,
+        rows: impl Fn(&T) -> Vec<u8>,
+    ) -> &[u8] {
+        let same = self.items <= items.len()
+            && (self.items == 0 || t(&items[self.items - 1]).to_bits() == self.last_t.to_bits());
+        if !same || self.bytes.is_empty() {
+            self.items = 0;
+            let h: Vec<String> = header.iter().map(|s| s.to_string()).collect();
+            self.bytes = record(&h);
+        }
+        for item in &items[self.items..] {
+            self.bytes.extend(rows(item));
+            self.last_t = t(item);
+        }
+        self.items = items.len();
+        &self.bytes
+    }
+
+    /// The bytes of `timeseries.csv`.
+    pub fn timeseries(&mut self, samples: &[Sample]) -> &[u8] {
+        self.extend(
+            samples,
+            &TIMESERIES_HEADER,
+            |s| s.t,
+            |s| record(&timeseries_row(s)),
+        )
+    }
+
+    /// The bytes of `profiles.csv`.
+    pub fn profiles(&mut self, profiles: &[Profile]) -> &[u8] {
+        self.extend(profiles, &PROFILE_HEADER, |p| p.t, profile_rows)
+    }
+}
+
+/// `summary.json` (docs/OUTPUTS.md).
 #[derive(Serialize, Debug, Clone)]
 pub struct Summary {
     pub name: String,
     pub status: String,
     pub message: Option<String>,
+    pub warnings: Vec<String>,
+    pub version: String,
+    pub commit: String,
+    pub source_hash: String,
+    pub schema_version: u32,
     pub t_final: f64,
-    pub u_surf_final: f64,
-    pub u_surf_star_final: f64,
-    pub u_surf_max: f64,
-    pub u_surf_star_max: f64,
-    pub t_u_surf_max: f64,
-    pub p_bottom_min: f64,
-    pub t_p_bottom_min: f64,
-    pub p_bottom_max: f64,
-    pub t_p_bottom_max: f64,
-    pub phi0: f64,
-    pub h0: f64,
+    pub h_bed_final: Option<f64>,
+    pub u_surf_final: Option<f64>,
+    pub u_surf_star_final: Option<f64>,
+    pub u_surf_max: Option<f64>,
+    pub u_surf_star_max: Option<f64>,
+    pub t_u_surf_max: Option<f64>,
+    pub p_bottom_min: Option<f64>,
+    pub t_p_bottom_min: Option<f64>,
+    pub p_bottom_max: Option<f64>,
+    pub t_p_bottom_max: Option<f64>,
     pub phi_pl0: f64,
+    /// The paper's φ0 and h0 (2.19) at the tilt.
+    pub phi0: Option<f64>,
+    pub h0: Option<f64>,
+    /// The half-maximum bed surface and the mean φ below it at the tilt.
+    pub h_bed_initial: Option<f64>,
+    pub phi_mean_initial: Option<f64>,
     pub grain_volume_initial: f64,
     pub grain_volume_final: f64,
     pub grain_volume_relative_change: f64,
@@ -186,27 +281,34 @@ pub struct Summary {
     pub unfrozen: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
+    /// Wall-clock seconds of the whole run, over all its legs.
     pub wall_seconds: f64,
     pub time_scale: f64,
     pub velocity_scale: f64,
+    pub pressure_scale: f64,
+}
+
+/// The (value, time) of the extreme of `f` over the samples.
+fn extreme(
+    samples: &[Sample],
+    f: impl Fn(&Sample) -> Option<f64>,
+    max: bool,
+) -> Option<(f64, f64)> {
+    samples.iter().filter_map(|s| f(s).map(|v| (v, s.t))).fold(
+        None,
+        |acc: Option<(f64, f64)>, (v, t)| match acc {
+            Some((a, _)) if (max && a >= v) || (!max && a <= v) => acc,
+            _ => Some((v, t)),
+        },
+    )
 }
 
 impl Summary {
     pub fn new(sim: &Simulation, out: &Outcome, wall_seconds: f64) -> Summary {
         let last = out.samples.last().copied().unwrap_or_default();
-        let ext = |f: &dyn Fn(&Sample) -> f64, max: bool| {
-            out.samples
-                .iter()
-                .map(|s| (f(s), s.t))
-                .fold(None, |acc: Option<(f64, f64)>, (v, t)| match acc {
-                    Some((a, _)) if (max && a >= v) || (!max && a <= v) => acc,
-                    _ => Some((v, t)),
-                })
-                .unwrap_or((f64::NAN, f64::NAN))
-        };
-        let (u_max, t_u_max) = ext(&|s| s.u_surf, true);
-        let (p_min, t_p_min) = ext(&|s| s.p_bottom, false);
-        let (p_max, t_p_max) = ext(&|s| s.p_bottom, true);
+        let u_max = extreme(&out.samples, |s| s.u_surf, true);
+        let p_min = extreme(&out.samples, |s| Some(s.p_bottom), false);
+        let p_max = extreme(&out.samples, |s| Some(s.p_bottom), true);
         let (status, message) = match &out.stopped {
             None => ("finished".to_string(), None),
             Some(Stop::Interrupted { t }) => (
@@ -219,24 +321,32 @@ impl Summary {
         };
         let steady = sim.steady_surface_velocity();
         let column = sim.steady_column_flow();
-        let v = sim.scales.velocity;
+        let v = out.scales.velocity;
         Summary {
             name: sim.case.name.clone(),
             status,
             message,
+            warnings: out.warnings.clone(),
+            version: CHECKPOINT_VERSION.into(),
+            commit: COMMIT.into(),
+            source_hash: SOURCE_HASH.into(),
+            schema_version: SCHEMA_VERSION,
             t_final: last.t,
+            h_bed_final: last.h_bed,
             u_surf_final: last.u_surf,
             u_surf_star_final: last.u_surf_star,
-            u_surf_max: u_max,
-            u_surf_star_max: u_max / v,
-            t_u_surf_max: t_u_max,
-            p_bottom_min: p_min,
-            t_p_bottom_min: t_p_min,
-            p_bottom_max: p_max,
-            t_p_bottom_max: t_p_max,
+            u_surf_max: u_max.map(|m| m.0),
+            u_surf_star_max: u_max.map(|m| m.0 / v),
+            t_u_surf_max: u_max.map(|m| m.1),
+            p_bottom_min: p_min.map(|m| m.0),
+            t_p_bottom_min: p_min.map(|m| m.1),
+            p_bottom_max: p_max.map(|m| m.0),
+            t_p_bottom_max: p_max.map(|m| m.1),
+            phi_pl0: out.initial.phi_pl0,
             phi0: out.initial.phi0,
             h0: out.initial.h0,
-            phi_pl0: out.initial.phi_pl0,
+            h_bed_initial: out.initial.h_bed,
+            phi_mean_initial: out.initial.phi_mean,
             grain_volume_initial: out.grain_volume_initial,
             grain_volume_final: out.grain_volume_final,
             grain_volume_relative_change: (out.grain_volume_final - out.grain_volume_initial)
@@ -256,22 +366,71 @@ impl Summary {
             unfrozen: out.stats.unfrozen,
             rescues: out.stats.rescues,
             wall_seconds,
-            time_scale: sim.scales.time,
+            time_scale: out.scales.time,
             velocity_scale: v,
+            pressure_scale: out.scales.pressure,
         }
     }
 }
 
 /// First line of `case.resolved.toml`.
-const RESOLVED_HEADER: &str = "# Resolved by dilatant: every key with its value.\n";
+const RESOLVED_HEADER: &str = "# Resolved by dilatant: every key with the value used.\n";
 
-fn strip_header(text: &str) -> &str {
-    text.strip_prefix(RESOLVED_HEADER).unwrap_or(text)
+/// The text of `case.resolved.toml`: the header, the fixed model
+/// constants that are not case keys (as comments), and the case, with the
+/// values that the rheology preset and the closure set supply written as
+/// comments where they apply (keys they would be as values would override
+/// the preset when the file is reused with another one).
+pub fn resolved_text(case: &Case) -> String {
+    let c = case.closures();
+    let constants = format!(
+        "# Fixed constants of the closures (not case keys, docs/MODEL.md):\n\
+         #   phi_mG = {} (SedFoam's fluid viscosity and p_inf), contact-pressure gap floor = {},\n\
+         #   p_inf gap floor = {}, P floor of I_v in phi_inf = {} Pa\n",
+        c.phi_mg,
+        c.contact.gap_floor,
+        crate::closures::shear_pressure::GAP_FLOOR,
+        c.dilatancy.phi_inf_p_floor,
+    );
+    let r = &c.rheology;
+    let rheology = format!(
+        "# values used: mu_s = {}, delta_mu = {}, i0 = {}, phi_c = {}",
+        r.mu_s, r.delta_mu, r.i0, r.phi_c
+    );
+    let dilatancy = format!(
+        "# value used: delta_clip = {} (the closure set's unless given)",
+        c.dilatancy.delta_clip
+    );
+    let mut text = format!("{RESOLVED_HEADER}{constants}");
+    for line in case.to_toml().lines() {
+        text.push_str(line);
+        text.push('\n');
+        if line == "[rheology]" {
+            text.push_str(&rheology);
+            text.push('\n');
+        } else if line == "[dilatancy]" {
+            text.push_str(&dilatancy);
+            text.push('\n');
+        }
+    }
+    text
 }
 
-/// The files of one run directory.
+/// The case part of a `case.resolved.toml` text (without comment lines).
+fn strip_header(text: &str) -> String {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
+/// The files of one run directory, held under its lock.
 pub struct RunDir {
     pub dir: PathBuf,
+    /// Locked while this value lives; the lock is released on drop.
+    _lock: File,
+    /// The time series and profiles formatted so far.
+    cache: std::cell::RefCell<(CsvCache, CsvCache)>,
 }
 
 /// Why a run directory cannot be used.
@@ -282,32 +441,56 @@ pub enum RunDirError {
          choose another --out directory or pass --force to overwrite"
     )]
     OtherCase(PathBuf),
+    #[error("{0} is in use by another dilatant run (its lock is held); wait for it to end")]
+    Locked(PathBuf),
     #[error("cannot use {0}: {1}")]
     Io(PathBuf, std::io::Error),
 }
 
 impl RunDir {
-    /// Creates `dir`, refusing one that holds another case's results
-    /// unless `force`.
-    pub fn create(dir: &Path, sim: &Simulation, force: bool) -> Result<RunDir, RunDirError> {
+    /// Creates (or reuses) `dir` for a run of `case` and locks it,
+    /// refusing one that holds another case's results unless `force`.
+    pub fn create(dir: &Path, case: &Case, force: bool) -> Result<RunDir, RunDirError> {
         let io = |e| RunDirError::Io(dir.to_path_buf(), e);
         std::fs::create_dir_all(dir).map_err(io)?;
+        let run = RunDir::lock(dir)?;
         let resolved = dir.join("case.resolved.toml");
         if !force
             && let Ok(old) = std::fs::read_to_string(&resolved)
-            && strip_header(&old) != sim.case.to_toml()
+            && strip_header(&old) != case.to_toml()
         {
             return Err(RunDirError::OtherCase(dir.to_path_buf()));
         }
-        Ok(RunDir {
-            dir: dir.to_path_buf(),
-        })
+        Ok(run)
     }
 
-    /// Opens an existing run directory to resume from.
-    pub fn open(dir: &Path) -> RunDir {
-        RunDir {
-            dir: dir.to_path_buf(),
+    /// Opens and locks an existing run directory (to resume a run in it).
+    pub fn open(dir: &Path) -> Result<RunDir, RunDirError> {
+        if !dir.is_dir() {
+            return Err(RunDirError::Io(
+                dir.to_path_buf(),
+                std::io::Error::new(std::io::ErrorKind::NotFound, "no such run directory"),
+            ));
+        }
+        RunDir::lock(dir)
+    }
+
+    fn lock(dir: &Path) -> Result<RunDir, RunDirError> {
+        let io = |e| RunDirError::Io(dir.to_path_buf(), e);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(dir.join(LOCK_FILE))
+            .map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => Ok(RunDir {
+                dir: dir.to_path_buf(),
+                _lock: file,
+                cache: Default::default(),
+            }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(RunDirError::Locked(dir.to_path_buf())),
+            Err(std::fs::TryLockError::Error(e)) => Err(io(e)),
         }
     }
 
@@ -326,31 +509,32 @@ impl RunDir {
         let Some(run) = &cp.run else {
             return Ok(());
         };
-        write_atomic(
-            &self.dir.join("timeseries.csv"),
-            &timeseries_csv(&run.samples),
-        )?;
-        write_atomic(&self.dir.join("profiles.csv"), &profiles_csv(&run.profiles))
+        self.write_series(&run.samples, &run.profiles)
     }
 
-    pub fn write_case(&self, sim: &Simulation) -> std::io::Result<()> {
-        let text = format!("{RESOLVED_HEADER}{}", sim.case.to_toml());
-        write_atomic(&self.dir.join("case.resolved.toml"), text.as_bytes())
+    fn write_series(&self, samples: &[Sample], profiles: &[Profile]) -> std::io::Result<()> {
+        let mut cache = self.cache.borrow_mut();
+        let (ts, pr) = &mut *cache;
+        write_atomic(&self.dir.join("timeseries.csv"), ts.timeseries(samples))?;
+        write_atomic(&self.dir.join("profiles.csv"), pr.profiles(profiles))
+    }
+
+    pub fn write_case(&self, case: &Case) -> std::io::Result<()> {
+        write_atomic(
+            &self.dir.join("case.resolved.toml"),
+            resolved_text(case).as_bytes(),
+        )
     }
 
     /// Writes the time series, profiles and summary; on failure also the
-    /// last state as `failure_state.csv`.
+    /// last good state as `failure_state.csv`.
     pub fn write_outcome(
         &self,
         sim: &Simulation,
         out: &Outcome,
         wall_seconds: f64,
     ) -> std::io::Result<Summary> {
-        write_atomic(
-            &self.dir.join("timeseries.csv"),
-            &timeseries_csv(&out.samples),
-        )?;
-        write_atomic(&self.dir.join("profiles.csv"), &profiles_csv(&out.profiles))?;
+        self.write_series(&out.samples, &out.profiles)?;
         if matches!(out.stopped, Some(Stop::Failed { .. })) {
             write_atomic(
                 &self.dir.join("failure_state.csv"),
@@ -361,5 +545,16 @@ impl RunDir {
         let json = serde_json::to_string_pretty(&summary).expect("plain data") + "\n";
         write_atomic(&self.dir.join("summary.json"), json.as_bytes())?;
         Ok(summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_resolved_header_is_stripped() {
+        let c = Case::default();
+        assert_eq!(strip_header(&resolved_text(&c)), c.to_toml());
     }
 }

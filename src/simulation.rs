@@ -1,114 +1,96 @@
 //! One run of a case: initial bed, settling or static start, tilt,
-//! avalanche, diagnostics. No file I/O here (see [`crate::output`]); the
-//! caller sees progress through [`Observer`].
+//! avalanche, diagnostics. No file I/O here ([`crate::output`] and
+//! [`crate::driver`] write the files); the caller sees progress and stores
+//! checkpoints through an [`Observer`].
+//!
+//! Every output time (time-series rows at multiples of
+//! `time.sample_interval`, profile times, the end) is reached by evaluating
+//! the integrator's interpolant between accepted steps
+//! ([`Stepper::interpolate`]), never by shortening a step: where a run
+//! writes or stops does not change its trajectory, so a run extended from
+//! 100 s to 200 s writes the same rows as a run straight to 200 s.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::case::{BedInit, Case};
 use crate::closures::Closures;
-use crate::mesh::Grid;
-use crate::solver::discretisation::Discretisation;
-use crate::solver::init::{
-    Suspension, bed_for_phi0, bed_height_and_phi, state_from_rows, static_bed,
+use crate::diagnostics::{
+    Diagnostics, Profile, Sample, Scales, State, column_phi, paper_bed, surface,
 };
-use crate::solver::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
-use crate::solver::stepper::{Stats, StepError, Stepper, StepperOptions, StepperState};
+use crate::mesh::Grid;
+use crate::numerics::Numerics;
+use crate::solver::discretisation::{Discretisation, Workspace};
+use crate::solver::init::{Suspension, bed_for_phi0, state_from_rows, static_bed};
+use crate::solver::layout::Layout;
+use crate::solver::stepper::{Stats, StepError, Stepper, StepperState, Trace};
 use serde::{Deserialize, Serialize};
 
 pub use crate::steady::{SteadyFlow, SteadyState, steady_flow, steady_state};
 
-/// Width of the periodic column [m] (any value: nothing varies along x).
-const COLUMN_WIDTH: f64 = 3e-4;
-/// Drag floor of the discretisation [kg m^-3 s^-1] (docs/NUMERICS.md §3).
-const BETA_FLOOR: f64 = 1.0;
-/// SedFoam's surface-velocity definition: first cell with φ below this.
-pub const SEDFOAM_SURFACE_PHI: f64 = 0.54;
-/// SedFoam's basal-pressure probe: this cell row (the 5th).
-pub const SEDFOAM_BASAL_CELL: usize = 4;
+/// Format version of checkpoints: the crate version and a hash of the
+/// build's sources (a checkpoint continues bit-identically only with the
+/// build that wrote it).
+pub const CHECKPOINT_VERSION: &str =
+    concat!(env!("CARGO_PKG_VERSION"), "+", env!("DILATANT_SOURCE_HASH"));
 
-/// Scales of MODEL.md §7.
-#[derive(Clone, Copy, Debug)]
-pub struct Scales {
-    /// sqrt(d/|g|) \[s\].
-    pub time: f64,
-    /// sqrt(|g| d) [m/s].
-    pub velocity: f64,
-    /// ρf |g| h0 \[Pa\].
-    pub pressure: f64,
-}
+/// The column diagnosed in the time series and profiles.
+pub const DIAGNOSED_COLUMN: usize = 0;
 
-/// One row of the time series.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Sample {
-    /// Time after the tilt \[s\].
-    pub t: f64,
-    pub t_star: f64,
-    pub u_surf: f64,
-    pub u_surf_star: f64,
-    /// SedFoam script's definition (first cell with φ < 0.54).
-    pub u_surf_sedfoam: f64,
-    pub p_bottom: f64,
-    pub p_bottom_star: f64,
-    /// p in the 5th cell (SedFoam's probe).
-    pub p_bottom_cell5: f64,
-    pub h_bed: f64,
-    pub phi_mean: f64,
-    pub iv_mean: f64,
-    pub grain_volume: f64,
-    pub dt: f64,
-    pub steps: usize,
-}
-
-/// Profiles of one state at cell centres.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Profile {
-    pub t: f64,
-    pub t_star: f64,
-    pub y: Vec<f64>,
-    pub phi: Vec<f64>,
-    pub phi_pl: Vec<f64>,
-    pub us_x: Vec<f64>,
-    pub us_y: Vec<f64>,
-    pub uf_x: Vec<f64>,
-    pub uf_y: Vec<f64>,
-    pub p: Vec<f64>,
-    pub p_particle: Vec<f64>,
-    pub p_contact: Vec<f64>,
-    pub p_shear: Vec<f64>,
-    /// P - φ Δρ |g| cos θ (h0 - y), the excess particle pressure.
-    pub p_particle_excess: Vec<f64>,
-    pub iv: Vec<f64>,
-    pub delta: Vec<f64>,
+/// Why a run could not be carried out. A run that diverges is not an
+/// error: it ends with [`Stop::Failed`] and its outputs so far.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunError {
+    /// The case or checkpoint cannot be run as given (exit code 2).
+    #[error("{0}")]
+    BadInput(String),
+    /// Reading or writing files failed (exit code 3).
+    #[error("{0}")]
+    Io(String),
 }
 
 /// The bed at the tilt.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct InitialBed {
     pub phi_pl0: f64,
-    pub phi0: f64,
-    pub h0: f64,
+    /// The paper's φ0 (2.19): mean φ below `h0`; `None` if no cell has
+    /// φ > φ_top.
+    pub phi0: Option<f64>,
+    /// The paper's h0: top face of the highest cell with φ > φ_top \[m\].
+    pub h0: Option<f64>,
+    /// The bed surface by the half-maximum definition \[m\].
+    pub h_bed: Option<f64>,
+    /// Mean φ below `h_bed`.
+    pub phi_mean: Option<f64>,
     pub settle_steps: usize,
     pub settle_stats: Stats,
 }
 
-/// Format version of checkpoints: the crate version (a checkpoint is only
-/// guaranteed to continue bit-identically with the build that wrote it).
-pub const CHECKPOINT_VERSION: &str = env!("CARGO_PKG_VERSION");
-
-/// The driver's own progress through a run.
+/// The driver's own progress through a run (checkpointed).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunState {
     pub initial: InitialBed,
+    pub scales: Scales,
     pub grain_volume_initial: f64,
+    /// Rows at t = k × `time.sample_interval` written so far.
     pub samples: Vec<Sample>,
+    /// Profiles at the requested times (and t = 0) written so far.
     pub profiles: Vec<Profile>,
+    /// k of the next regular time-series row.
+    pub next_sample: u64,
     pub next_profile: usize,
-    pub last_sample_t: f64,
     pub next_checkpoint: f64,
+    /// Warnings issued so far (printed once each).
+    pub warnings: Vec<String>,
+    /// Conditions already warned about (each warning is issued once).
+    pub warned: Vec<String>,
+    /// `time.end` of the last leg \[s\]: a resume may only extend it.
+    pub t_end: f64,
+    /// Wall-clock seconds of the earlier legs of this run.
+    pub wall_seconds: f64,
 }
 
-/// A resumable snapshot of an avalanche stage.
+/// A resumable snapshot of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     pub version: String,
@@ -118,21 +100,27 @@ pub struct Checkpoint {
     pub stage: Stage,
     pub run: Option<RunState>,
     pub stepper: StepperState,
+    /// Whether the run had reached its `time.end`.
+    #[serde(default)]
+    pub finished: bool,
 }
 
-/// What a run hands to its observer.
+/// What a run hands to its caller while it goes.
 pub trait Observer {
-    /// A checkpoint to store (periodically, and when a run stops early).
-    fn checkpoint(&mut self, _c: &Checkpoint) -> Result<(), String> {
+    /// A checkpoint to store: periodically, when a run stops early, and at
+    /// its end (a finished run can be extended from it).
+    fn checkpoint(&mut self, _c: &Checkpoint) -> Result<(), RunError> {
         Ok(())
     }
-    /// Called after every accepted step (stage, time in the stage, step).
+    /// Called after every accepted step (stage, time in the stage, its end, step).
     fn progress(&mut self, _stage: Stage, _t: f64, _t_end: f64, _dt: f64) {}
-    /// A new time-series row.
-    fn sample(&mut self, _s: &Sample) {}
-    /// A new profile.
-    fn profile(&mut self, _p: &Profile) {}
+    /// A warning, issued once.
+    fn warning(&mut self, _message: &str) {}
 }
+
+/// An observer that ignores everything.
+pub struct Silent;
+impl Observer for Silent {}
 
 /// Stages of a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -145,15 +133,24 @@ pub enum Stage {
 #[derive(Clone, Debug)]
 pub struct Outcome {
     pub initial: InitialBed,
+    pub scales: Scales,
+    /// The time series: rows at multiples of `time.sample_interval`, and at
+    /// `time.end` if it is not one.
     pub samples: Vec<Sample>,
+    /// Profiles at t = 0, the requested times and the end.
     pub profiles: Vec<Profile>,
     pub stats: Stats,
     pub grain_volume_initial: f64,
     pub grain_volume_final: f64,
     /// Set when the run stopped before `time.end`.
     pub stopped: Option<Stop>,
-    /// Final state (for dumps).
+    /// The state at the end, or the last good state of a failed run.
     pub final_profile: Profile,
+    /// That state's unknowns (layout of [`Layout`]).
+    pub final_state: Vec<f64>,
+    pub warnings: Vec<String>,
+    /// Wall-clock seconds of the earlier legs (resumed runs).
+    pub wall_seconds_before: f64,
 }
 
 /// Why a run ended early.
@@ -168,52 +165,39 @@ pub struct Simulation {
     pub case: Case,
     pub closures: Closures,
     pub grid: Grid,
-    pub scales: Scales,
+    /// Developer diagnostics of the stepper.
+    pub trace: Trace,
     /// Raised by a signal handler to stop at the next step.
     pub interrupt: Arc<AtomicBool>,
     /// φ_pl,0, found once.
     plastic_fraction: std::sync::OnceLock<Result<f64, String>>,
 }
 
+/// The decimal `v` is meant to be: `v` rounded to 12 significant digits
+/// (k × 0.05 gives 0.15, not 0.15000000000000002).
+pub fn decimal(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    format!("{v:.11e}").parse().unwrap_or(v)
+}
+
 impl Simulation {
     pub fn new(case: Case) -> Simulation {
         let closures = case.closures();
-        let grid = Grid::column(
-            case.mesh.cells_y,
-            case.mesh.height,
-            case.mesh.grading,
-            COLUMN_WIDTH,
-        );
-        let g = case.physics.gravity;
-        let d = case.physics.d;
-        let h0_guess = case.bed.grain_volume / 0.58;
-        let scales = Scales {
-            time: (d / g).sqrt(),
-            velocity: (g * d).sqrt(),
-            pressure: case.physics.rho_f * g * h0_guess,
-        };
+        let grid = case.grid();
         Simulation {
             case,
             closures,
             grid,
-            scales,
+            trace: Trace::default(),
             interrupt: Arc::new(AtomicBool::new(false)),
             plastic_fraction: std::sync::OnceLock::new(),
         }
     }
 
-    fn stepper_options(&self) -> StepperOptions {
-        let s = &self.case.solver;
-        StepperOptions {
-            tolerance: s.tolerance,
-            dt_max: s.dt_max,
-            dt_initial: s.dt_initial,
-            dt_min: s.dt_min,
-            newton_max_iter: s.newton_max_iter,
-            newton_fraction: s.newton_fraction,
-            reuse_clear_fluid: s.reuse_clear_fluid,
-            ..StepperOptions::default()
-        }
+    fn numerics(&self) -> &Numerics {
+        &self.case.solver
     }
 
     fn discretisation(&self, gravity: [f64; 2], dilatancy: bool) -> Discretisation {
@@ -222,7 +206,7 @@ impl Simulation {
             self.closures.clone(),
             gravity,
             dilatancy,
-            BETA_FLOOR,
+            self.numerics(),
         )
     }
 
@@ -261,45 +245,49 @@ impl Simulation {
     }
 
     /// Runs the case from the start to its end, an interrupt, or a failure.
-    pub fn run(&self, observer: &mut dyn Observer) -> Result<Outcome, String> {
+    pub fn run(&self, observer: &mut dyn Observer) -> Result<Outcome, RunError> {
         self.run_from(observer, None)
     }
 
-    /// The initial bed and the stepper positioned at the tilt.
-    /// `Ok(None)`: interrupted while settling (a checkpoint was written).
+    /// The stepper of a stage with the case's numerics and trace.
+    fn stepper(&self, disc: Discretisation, opts: Numerics, t: f64, x: Vec<f64>) -> Stepper {
+        let mut s = Stepper::new(disc, opts, t, x);
+        s.trace = self.trace.clone();
+        s
+    }
+
+    /// The initial bed and the stepper positioned at the tilt, or the
+    /// outcome of a settling stage that was interrupted or failed.
     fn start(
         &self,
         observer: &mut dyn Observer,
         settled_so_far: Option<StepperState>,
-    ) -> Result<Option<(Stepper, InitialBed, f64)>, String> {
-        let phi_pl0 = self.plastic_fraction()?;
+    ) -> Result<Result<(Stepper, InitialBed), Outcome>, RunError> {
+        let phi_pl0 = self.plastic_fraction().map_err(RunError::BadInput)?;
         let layout = Layout::new(&self.grid);
         let g = self.case.physics.gravity;
         let mut settle_stats = Stats::default();
         let settle_disc = self.discretisation([0.0, -g], false);
-        let x0 = match self.case.bed.init {
-            BedInit::Static => {
-                let rows = static_bed(
-                    &self.grid,
-                    &self.closures,
-                    phi_pl0,
-                    self.case.bed.grain_volume,
-                    g,
-                );
-                state_from_rows(&layout, &rows, phi_pl0)
-            }
+        let rows = match self.case.bed.init {
+            BedInit::Static => static_bed(
+                &self.grid,
+                &self.closures,
+                phi_pl0,
+                self.case.bed.grain_volume,
+                g,
+            ),
             BedInit::Settle => {
-                let rows = Suspension::MONTELLA2021.profile(&self.grid, self.case.bed.grain_volume);
-                state_from_rows(&layout, &rows, phi_pl0)
+                Suspension::MONTELLA2021.profile(&self.grid, self.case.bed.grain_volume)
             }
         };
-        let settle_opts = StepperOptions {
+        let x0 = state_from_rows(&layout, &rows, phi_pl0);
+        let settle_opts = Numerics {
             tolerance: self.case.bed.settle_tolerance,
-            ..self.stepper_options()
+            ..self.numerics().clone()
         };
-        let mut stepper = Stepper::new(settle_disc, settle_opts, 0.0, x0);
+        let mut stepper = self.stepper(settle_disc, settle_opts, 0.0, x0);
         if let Some(state) = settled_so_far {
-            stepper.restore(state)?;
+            stepper.restore(state).map_err(RunError::BadInput)?;
         }
         if self.case.bed.init == BedInit::Settle {
             let t_end = self.case.bed.settle_time;
@@ -308,11 +296,19 @@ impl Simulation {
             while stepper.t < t_end {
                 if self.interrupt.load(Ordering::Relaxed) {
                     observer.checkpoint(&self.settling_checkpoint(&stepper))?;
-                    return Ok(None);
+                    return Ok(Err(
+                        self.stopped_while_settling(Stop::Interrupted { t: 0.0 }, &stepper)
+                    ));
                 }
-                if let Err(e) = stepper.step(t_end - stepper.t) {
+                // The settling stage ends exactly at its length (its end
+                // state is the bed at the tilt, not an output).
+                if let Err(error) = stepper.step(t_end - stepper.t) {
                     observer.checkpoint(&self.settling_checkpoint(&stepper))?;
-                    return Err(format!("settling stage failed: {e}"));
+                    let stop = Stop::Failed {
+                        stage: Stage::Settling,
+                        error,
+                    };
+                    return Ok(Err(self.stopped_while_settling(stop, &stepper)));
                 }
                 observer.progress(Stage::Settling, stepper.t, t_end, stepper.dt);
                 if stepper.t >= next_checkpoint && stepper.t < t_end {
@@ -322,23 +318,33 @@ impl Simulation {
             }
             settle_stats = stepper.stats;
         }
-        let phi_rows = column(&layout, &stepper.x, PHI);
-        let (h0, phi0) = bed_height_and_phi(&self.grid, &phi_rows, self.case.bed.phi_top);
+        let phi = column_phi(&layout, &stepper.x, DIAGNOSED_COLUMN);
+        let paper = paper_bed(&self.grid.y, &phi, self.case.bed.phi_top);
+        let primary = surface(&self.grid.y, &phi);
+        let grains_below = |h: f64| {
+            (0..self.grid.ny())
+                .map(|j| {
+                    let (lo, hi) = (self.grid.y.face(j), self.grid.y.face(j + 1));
+                    phi[j] * (hi.min(h) - lo).max(0.0)
+                })
+                .sum::<f64>()
+        };
         let initial = InitialBed {
             phi_pl0,
-            phi0,
-            h0,
+            phi0: paper.map(|(_, phi0)| phi0),
+            h0: paper.map(|(h, _)| h),
+            h_bed: primary.map(|s| s.h),
+            phi_mean: primary.map(|s| grains_below(s.h) / s.h),
             settle_steps: settle_stats.steps,
             settle_stats,
         };
-        let grain_volume_initial = self.grain_volume(&stepper.x);
         // Tilt: keep every field, switch dilatancy on.
         let disc = self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
-        stepper.restart(disc, self.case.solver.dt_initial);
-        stepper.opts = self.stepper_options();
+        stepper.restart(disc, self.numerics().dt_initial);
+        stepper.opts = self.numerics().clone();
         stepper.t = 0.0;
         stepper.stats = Stats::default();
-        Ok(Some((stepper, initial, grain_volume_initial)))
+        Ok(Ok((stepper, initial)))
     }
 
     fn settling_checkpoint(&self, stepper: &Stepper) -> Checkpoint {
@@ -348,20 +354,55 @@ impl Simulation {
             stage: Stage::Settling,
             run: None,
             stepper: stepper.state(),
+            finished: false,
         }
     }
 
-    /// Runs from the start, or from a checkpoint of this case.
+    /// The scales of a bed at the tilt: p* uses the paper's h0, or h_bed
+    /// where the bed has no cell denser than φ_top.
+    fn scales(&self, initial: &InitialBed) -> Scales {
+        let p = &self.case.physics;
+        let h = initial.h0.or(initial.h_bed).unwrap_or(f64::NAN);
+        Scales {
+            time: (p.d / p.gravity).sqrt(),
+            velocity: (p.gravity * p.d).sqrt(),
+            pressure: p.rho_f * p.gravity * h,
+        }
+    }
+
+    fn diagnostics(&self, disc: &Discretisation, scales: Scales) -> Diagnostics {
+        Diagnostics::new(disc, self.case.bed.phi_top, self.numerics().dry_phi, scales)
+    }
+
+    /// The time of regular time-series row k.
+    fn sample_time(&self, k: u64) -> f64 {
+        decimal(k as f64 * self.case.time.sample_interval)
+    }
+
+    /// Profile times: t = 0 and the requested times up to `time.end`.
+    fn profile_times(&self) -> Vec<f64> {
+        let t_end = self.case.time.end;
+        let mut times: Vec<f64> = self.case.time.profiles.clone();
+        times.push(0.0);
+        times.retain(|&t| t <= t_end);
+        times.sort_by(f64::total_cmp);
+        times.dedup();
+        times
+    }
+
+    /// Warnings about the case itself (output requests that are dropped).
+    pub fn case_warnings(&self) -> Vec<String> {
+        self.case.warnings()
+    }
+
+    /// Runs from the start, or from a checkpoint of this case (whose
+    /// `time.end` may be extended).
     pub fn run_from(
         &self,
         observer: &mut dyn Observer,
         resume: Option<Checkpoint>,
-    ) -> Result<Outcome, String> {
+    ) -> Result<Outcome, RunError> {
         let t_end = self.case.time.end;
-        let mut profile_times: Vec<f64> = self.case.time.profiles.clone();
-        profile_times.retain(|&t| t <= t_end);
-        profile_times.sort_by(f64::total_cmp);
-        profile_times.dedup();
         let settling = match &resume {
             Some(cp) if cp.stage == Stage::Settling => {
                 self.accepts(cp)?;
@@ -372,57 +413,74 @@ impl Simulation {
         let resume = resume.filter(|cp| cp.stage == Stage::Avalanche);
         let (mut stepper, mut run) = match resume {
             None => {
-                let Some((stepper, initial, grain_volume_initial)) =
-                    self.start(observer, settling)?
-                else {
-                    return Ok(self.stopped_while_settling());
+                let (stepper, initial) = match self.start(observer, settling)? {
+                    Ok(s) => s,
+                    Err(stopped) => return Ok(stopped),
                 };
-                let h0 = initial.h0;
+                let scales = self.scales(&initial);
+                let diag = self.diagnostics(&stepper.disc, scales);
                 let mut run = RunState {
                     initial,
-                    grain_volume_initial,
+                    scales,
+                    grain_volume_initial: diag.grain_volume(&stepper.x),
                     samples: Vec::new(),
                     profiles: Vec::new(),
+                    next_sample: 0,
                     next_profile: 0,
-                    last_sample_t: 0.0,
                     next_checkpoint: self.case.time.checkpoint_interval,
+                    warnings: Vec::new(),
+                    warned: Vec::new(),
+                    t_end,
+                    wall_seconds: 0.0,
                 };
-                let first = self.sample(&stepper, h0);
-                observer.sample(&first);
-                run.samples.push(first);
-                while run.next_profile < profile_times.len()
-                    && profile_times[run.next_profile] <= 0.0
-                {
-                    let p = self.profile(&stepper.x, 0.0, h0);
-                    observer.profile(&p);
-                    run.profiles.push(p);
-                    run.next_profile += 1;
+                for w in self.case_warnings() {
+                    self.warn(observer, &mut run, &w.clone(), w);
+                }
+                if run.initial.h0.is_none() {
+                    let msg = format!(
+                        "the bed at the tilt has no cell with φ > bed.phi_top = {}: φ0 and h0 \
+                         are empty, and p* is scaled by h_bed(0) instead of h0",
+                        self.case.bed.phi_top
+                    );
+                    self.warn(observer, &mut run, "h0", msg);
                 }
                 (stepper, run)
             }
             Some(cp) => {
                 self.accepts(&cp)?;
-                let run = cp.run.ok_or("the avalanche checkpoint has no run state")?;
+                let run = cp.run.ok_or(RunError::BadInput(
+                    "the avalanche checkpoint has no run state".into(),
+                ))?;
+                if t_end < run.t_end {
+                    return Err(RunError::BadInput(format!(
+                        "`time.end`: {t_end} s is before the end the run has already reached \
+                         ({} s); a resume can only extend a run",
+                        run.t_end
+                    )));
+                }
                 let disc =
                     self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
                 let x = cp.stepper.x.clone();
-                let mut stepper = Stepper::new(disc, self.stepper_options(), cp.stepper.t, x);
-                stepper.restore(cp.stepper)?;
+                let mut stepper = self.stepper(disc, self.numerics().clone(), cp.stepper.t, x);
+                stepper.restore(cp.stepper).map_err(RunError::BadInput)?;
                 (stepper, run)
             }
         };
-        let h0 = run.initial.h0;
+        run.t_end = t_end;
+        let diag = self.diagnostics(&stepper.disc, run.scales);
+        let mut out = Emitter {
+            ws: Workspace::new(&self.grid),
+            buf: vec![0.0; stepper.x.len()],
+            profile_times: self.profile_times(),
+        };
+        self.emit(&mut out, &diag, &stepper, &mut run, observer);
         let mut stopped = None;
-        while stepper.t < t_end * (1.0 - 1e-14) {
+        while stepper.t < t_end {
             if self.interrupt.load(Ordering::Relaxed) {
                 stopped = Some(Stop::Interrupted { t: stepper.t });
                 break;
             }
-            let target = profile_times
-                .get(run.next_profile)
-                .copied()
-                .unwrap_or(t_end);
-            if let Err(error) = stepper.step(target - stepper.t) {
+            if let Err(error) = stepper.step(f64::INFINITY) {
                 stopped = Some(Stop::Failed {
                     stage: Stage::Avalanche,
                     error,
@@ -430,216 +488,215 @@ impl Simulation {
                 break;
             }
             observer.progress(Stage::Avalanche, stepper.t, t_end, stepper.dt);
-            let at_profile = run.next_profile < profile_times.len()
-                && stepper.t >= profile_times[run.next_profile] * (1.0 - 1e-12);
-            if at_profile {
-                let p = self.profile(&stepper.x, stepper.t, h0);
-                observer.profile(&p);
-                run.profiles.push(p);
-                run.next_profile += 1;
-            }
-            let finished = stepper.t >= t_end * (1.0 - 1e-14);
-            if finished
-                || at_profile
-                || stepper.t - run.last_sample_t >= self.case.time.sample_interval
-            {
-                let s = self.sample(&stepper, h0);
-                observer.sample(&s);
-                run.samples.push(s);
-                run.last_sample_t = stepper.t;
-            }
-            if !finished && stepper.t >= run.next_checkpoint {
+            self.emit(&mut out, &diag, &stepper, &mut run, observer);
+            if stepper.t < t_end && stepper.t >= run.next_checkpoint {
                 while run.next_checkpoint <= stepper.t {
                     run.next_checkpoint += self.case.time.checkpoint_interval;
                 }
-                observer.checkpoint(&self.checkpoint(&stepper, &run))?;
+                observer.checkpoint(&self.checkpoint(&stepper, &run, false))?;
             }
         }
-        if stopped.is_some() {
-            // The last good state, before any sample of it is added, so that
-            // a resumed run continues exactly as an uninterrupted one.
-            observer.checkpoint(&self.checkpoint(&stepper, &run))?;
-        }
+        // The last good state (a stopped run), or the state past the end
+        // from which a finished run can be extended.
+        observer.checkpoint(&self.checkpoint(&stepper, &run, stopped.is_none()))?;
         let mut samples = run.samples;
         let mut profiles = run.profiles;
-        if samples.last().is_some_and(|s| s.t < stepper.t) {
-            let s = self.sample(&stepper, h0);
-            observer.sample(&s);
-            samples.push(s);
-        }
-        let final_profile = self.profile(&stepper.x, stepper.t, h0);
-        if profiles.last().is_none_or(|p| p.t < stepper.t) {
-            observer.profile(&final_profile);
-            profiles.push(final_profile.clone());
+        let end = if stopped.is_none() { t_end } else { stepper.t };
+        let x_end = out.state_at(&stepper, end).to_vec();
+        let fields = stepper
+            .disc
+            .cell_fields(&x_end, &mut out.ws, 0..self.grid.ny());
+        let state = State {
+            t: end,
+            x: &x_end,
+            fields: &fields,
+        };
+        let final_profile = diag.profile(&state, DIAGNOSED_COLUMN);
+        if stopped.is_none() {
+            if samples.last().is_none_or(|s| s.t < t_end) {
+                let (dt, steps) = (stepper.last_step(), stepper.stats.steps);
+                samples.push(diag.sample(&state, DIAGNOSED_COLUMN, dt, steps));
+            }
+            if profiles.last().is_none_or(|p| p.t < t_end) {
+                profiles.push(final_profile.clone());
+            }
         }
         Ok(Outcome {
             initial: run.initial,
+            scales: run.scales,
             samples,
             profiles,
             stats: stepper.stats,
             grain_volume_initial: run.grain_volume_initial,
-            grain_volume_final: self.grain_volume(&stepper.x),
+            grain_volume_final: diag.grain_volume(&x_end),
             stopped,
             final_profile,
+            final_state: x_end,
+            warnings: run.warnings,
+            wall_seconds_before: run.wall_seconds,
         })
     }
 
-    fn checkpoint(&self, stepper: &Stepper, run: &RunState) -> Checkpoint {
+    /// Records and reports warning `message` about condition `key`, once.
+    fn warn(&self, observer: &mut dyn Observer, run: &mut RunState, key: &str, message: String) {
+        if run.warned.iter().any(|k| k == key) {
+            return;
+        }
+        run.warned.push(key.to_string());
+        observer.warning(&message);
+        run.warnings.push(message);
+    }
+
+    /// Warns when a definition of the bed surface finds no cell.
+    fn watch(&self, observer: &mut dyn Observer, run: &mut RunState, s: &Sample) {
+        if s.h_bed_paper.is_none() {
+            let msg = format!(
+                "t = {} s: no cell has φ > bed.phi_top = {} (the bed has dilated below it): \
+                 h_bed_paper and u_surf_paper are empty while this lasts; h_bed and u_surf \
+                 are not affected",
+                s.t, self.case.bed.phi_top
+            );
+            self.warn(observer, run, "paper surface", msg);
+        }
+        if s.u_surf_sedfoam.is_none() {
+            let msg = format!(
+                "t = {} s: the bottom cell has φ < 0.54 (SedFoam's surface test finds no bed): \
+                 u_surf_sedfoam is empty while this lasts",
+                s.t
+            );
+            self.warn(observer, run, "sedfoam surface", msg);
+        }
+        if s.h_bed.is_none() {
+            let msg = format!("t = {} s: the column holds no grains", s.t);
+            self.warn(observer, run, "no grains", msg);
+        }
+    }
+
+    /// Writes every output due up to the stepper's time (and the end).
+    fn emit(
+        &self,
+        out: &mut Emitter,
+        diag: &Diagnostics,
+        stepper: &Stepper,
+        run: &mut RunState,
+        observer: &mut dyn Observer,
+    ) {
+        let reach = stepper.t.min(self.case.time.end);
+        loop {
+            let t = self.sample_time(run.next_sample);
+            if t > reach {
+                break;
+            }
+            let x = out.state_at(stepper, t).to_vec();
+            // The fields a sample reads: the rows up to just above the bed.
+            let rows = 0..diag.rows_below_surface(&x, DIAGNOSED_COLUMN);
+            let fields = stepper.disc.cell_fields(&x, &mut out.ws, rows);
+            let state = State {
+                t,
+                x: &x,
+                fields: &fields,
+            };
+            let s = diag.sample(
+                &state,
+                DIAGNOSED_COLUMN,
+                stepper.last_step(),
+                stepper.stats.steps,
+            );
+            self.watch(observer, run, &s);
+            run.samples.push(s);
+            run.next_sample += 1;
+        }
+        while let Some(&t) = out.profile_times.get(run.next_profile) {
+            if t > reach {
+                break;
+            }
+            let x = out.state_at(stepper, t).to_vec();
+            let fields = stepper.disc.cell_fields(&x, &mut out.ws, 0..self.grid.ny());
+            let state = State {
+                t,
+                x: &x,
+                fields: &fields,
+            };
+            run.profiles.push(diag.profile(&state, DIAGNOSED_COLUMN));
+            run.next_profile += 1;
+        }
+    }
+
+    fn checkpoint(&self, stepper: &Stepper, run: &RunState, finished: bool) -> Checkpoint {
         Checkpoint {
             version: CHECKPOINT_VERSION.into(),
             case: self.case.to_toml(),
             stage: Stage::Avalanche,
             run: Some(run.clone()),
             stepper: stepper.state(),
+            finished,
         }
     }
 
-    /// The outcome of a run interrupted before the tilt.
-    fn stopped_while_settling(&self) -> Outcome {
-        let nan = f64::NAN;
+    /// The outcome of a run stopped before the tilt.
+    fn stopped_while_settling(&self, stop: Stop, stepper: &Stepper) -> Outcome {
+        let initial = InitialBed {
+            phi_pl0: self.plastic_fraction().unwrap_or(f64::NAN),
+            phi0: None,
+            h0: None,
+            h_bed: None,
+            phi_mean: None,
+            settle_steps: stepper.stats.steps,
+            settle_stats: stepper.stats,
+        };
+        let scales = self.scales(&initial);
+        let diag = self.diagnostics(&stepper.disc, scales);
+        let fields = stepper.disc.cell_fields(
+            &stepper.x,
+            &mut Workspace::new(&self.grid),
+            0..self.grid.ny(),
+        );
+        let state = State {
+            t: stepper.t,
+            x: &stepper.x,
+            fields: &fields,
+        };
         Outcome {
-            initial: InitialBed {
-                phi_pl0: self.plastic_fraction().unwrap_or(nan),
-                phi0: nan,
-                h0: nan,
-                settle_steps: 0,
-                settle_stats: Stats::default(),
-            },
+            initial,
+            scales,
             samples: Vec::new(),
             profiles: Vec::new(),
             stats: Stats::default(),
-            grain_volume_initial: nan,
-            grain_volume_final: nan,
-            stopped: Some(Stop::Interrupted { t: 0.0 }),
-            final_profile: Profile::default(),
+            grain_volume_initial: f64::NAN,
+            grain_volume_final: f64::NAN,
+            stopped: Some(stop),
+            final_profile: diag.profile(&state, DIAGNOSED_COLUMN),
+            final_state: stepper.x.clone(),
+            warnings: Vec::new(),
+            wall_seconds_before: 0.0,
         }
     }
 
-    /// Refuses a checkpoint of another case or version.
-    fn accepts(&self, cp: &Checkpoint) -> Result<(), String> {
+    /// Refuses a checkpoint of another case or build. The cases may differ
+    /// in `time.end` only (a resume that extends the run).
+    fn accepts(&self, cp: &Checkpoint) -> Result<(), RunError> {
         if cp.version != CHECKPOINT_VERSION {
-            return Err(format!(
+            return Err(RunError::BadInput(format!(
                 "the checkpoint was written by dilatant {} (this is {CHECKPOINT_VERSION}); \
                  rerun the case from the start",
                 cp.version
+            )));
+        }
+        let same = Case::parse(&cp.case, "checkpoint", "checkpoint", &[])
+            .map(|mut c| {
+                c.time.end = self.case.time.end;
+                c.to_toml() == self.case.to_toml()
+            })
+            .unwrap_or(false);
+        if !same {
+            return Err(RunError::BadInput(
+                "the checkpoint belongs to a different case (its resolved case differs \
+                 from this one in more than time.end); resume with the case stored in the \
+                 checkpoint"
+                    .into(),
             ));
         }
-        if cp.case != self.case.to_toml() {
-            return Err(
-                "the checkpoint belongs to a different case (its resolved case differs \
-                        from this one); resume with the case stored in the checkpoint"
-                    .into(),
-            );
-        }
         Ok(())
-    }
-
-    /// ∫φ dy \[m\].
-    pub fn grain_volume(&self, x: &[f64]) -> f64 {
-        let l = Layout::new(&self.grid);
-        (0..self.grid.ny())
-            .map(|j| x[l.idx(0, j, PHI)] * self.grid.y.width(j))
-            .sum()
-    }
-
-    fn sample(&self, stepper: &Stepper, h0: f64) -> Sample {
-        let x = &stepper.x;
-        let l = stepper.disc.layout;
-        let ny = self.grid.ny();
-        let phi = column(&l, x, PHI);
-        let phi_top = self.case.bed.phi_top;
-        let (h_bed, phi_mean) = bed_height_and_phi(&self.grid, &phi, phi_top);
-        let surface = (0..ny).rev().find(|&j| phi[j] > phi_top).unwrap_or(0);
-        let sedfoam_surface = (0..ny)
-            .find(|&j| phi[j] < SEDFOAM_SURFACE_PHI)
-            .unwrap_or(ny - 1);
-        let u_surf = x[l.idx(0, surface, US)];
-        let prof = self.profile(x, stepper.t, h0);
-        let (mut iv_sum, mut depth) = (0.0, 0.0);
-        for j in 0..=surface {
-            let w = self.grid.y.width(j);
-            iv_sum += prof.iv[j] * w;
-            depth += w;
-        }
-        let p_bottom = x[l.idx(0, 0, P)];
-        Sample {
-            t: stepper.t,
-            t_star: stepper.t / self.scales.time,
-            u_surf,
-            u_surf_star: u_surf / self.scales.velocity,
-            u_surf_sedfoam: x[l.idx(0, sedfoam_surface, US)],
-            p_bottom,
-            p_bottom_star: p_bottom / (self.case.physics.rho_f * self.case.physics.gravity * h0),
-            p_bottom_cell5: x[l.idx(0, SEDFOAM_BASAL_CELL.min(ny - 1), P)],
-            h_bed,
-            phi_mean,
-            iv_mean: if depth > 0.0 { iv_sum / depth } else { 0.0 },
-            grain_volume: self.grain_volume(x),
-            dt: stepper.dt,
-            steps: stepper.stats.steps,
-        }
-    }
-
-    /// Cell-centre profiles of state `x` at time `t` after the tilt.
-    ///
-    /// ‖D^s‖ at a centre uses the centred difference of u^s_x and the
-    /// face difference of u^s_y (walls: no slip), the same norm as the solver.
-    pub fn profile(&self, x: &[f64], t: f64, h0: f64) -> Profile {
-        let l = Layout::new(&self.grid);
-        let c = &self.closures;
-        let ny = self.grid.ny();
-        let y: Vec<f64> = (0..ny).map(|j| self.grid.y.centre(j)).collect();
-        let us = column(&l, x, US);
-        let face_v = |var: usize, j: usize| -> f64 {
-            // Velocity on face j (bottom of cell j); walls are zero.
-            if j == 0 || j >= ny {
-                0.0
-            } else {
-                x[l.idx(0, j - 1, var)]
-            }
-        };
-        let g_normal = -self.case.tilted_gravity()[1];
-        let mut p = Profile {
-            t,
-            t_star: t / self.scales.time,
-            y: y.clone(),
-            ..Profile::default()
-        };
-        for j in 0..ny {
-            let phi = x[l.idx(0, j, PHI)];
-            let phi_pl = x[l.idx(0, j, PHI_PL)];
-            let pc = c.contact_pressure(phi, phi_pl).value;
-            let pss = x[l.idx(0, j, P_SS)];
-            let pp = (pc + pss).max(c.p_min);
-            let below = if j == 0 { 0.0 } else { us[j - 1] };
-            let y_below = if j == 0 { 0.0 } else { y[j - 1] };
-            let (above, y_above) = if j + 1 < ny {
-                (us[j + 1], y[j + 1])
-            } else {
-                (0.0, self.grid.y.face(ny))
-            };
-            let dudy = (above - below) / (y_above - y_below);
-            let dvdy = (face_v(VS, j + 1) - face_v(VS, j)) / self.grid.y.width(j);
-            let strain = crate::closures::strain::norm(c.strain_rate, 0.0, dvdy, 0.5 * dudy).value;
-            let delta = c
-                .dilatancy
-                .delta(&c.rheology, c.material.eta_f(), phi, strain, pp);
-            p.phi.push(phi);
-            p.phi_pl.push(phi_pl);
-            p.us_x.push(us[j]);
-            p.us_y.push(0.5 * (face_v(VS, j) + face_v(VS, j + 1)));
-            p.uf_x.push(x[l.idx(0, j, UF)]);
-            p.uf_y.push(0.5 * (face_v(VF, j) + face_v(VF, j + 1)));
-            p.p.push(x[l.idx(0, j, P)]);
-            p.p_particle.push(pp);
-            p.p_contact.push(pc);
-            p.p_shear.push(pss);
-            let weight = phi * c.material.delta_rho() * g_normal * (h0 - y[j]).max(0.0);
-            p.p_particle_excess.push(pp - weight);
-            p.iv.push(c.viscous_number(strain, pp));
-            p.delta.push(delta.value);
-        }
-        p
     }
 
     /// Closed-form steady surface velocity of MODEL.md §9 [m/s].
@@ -669,7 +726,21 @@ impl Simulation {
     }
 }
 
-/// One variable of the single column, by row.
-pub fn column(l: &Layout, x: &[f64], var: usize) -> Vec<f64> {
-    (0..l.ny).map(|j| x[l.idx(0, j, var)]).collect()
+/// Scratch memory of the output evaluation.
+struct Emitter {
+    ws: Workspace,
+    buf: Vec<f64>,
+    profile_times: Vec<f64>,
+}
+
+impl Emitter {
+    /// The state at time `t` within the stepper's last step.
+    fn state_at<'a>(&'a mut self, stepper: &'a Stepper, t: f64) -> &'a [f64] {
+        if t == stepper.t {
+            &stepper.x
+        } else {
+            stepper.interpolate(t, &mut self.buf);
+            &self.buf
+        }
+    }
 }

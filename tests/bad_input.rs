@@ -112,7 +112,7 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         "negative viscosity",
         "[physics]\nnu_f = -1e-4\n",
         &[],
-        &["physics.nu_f", "> 0"],
+        &["physics.nu_f", "valid numbers in [1e-8, 0.1]"],
     ),
     (
         "negative nu_max",
@@ -131,7 +131,7 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         "slope range",
         "[physics]\nslope_deg = 95\n",
         &[],
-        &["physics.slope_deg", "[0, 89]"],
+        &["physics.slope_deg", "[0, 40]"],
     ),
     (
         "permeability",
@@ -177,11 +177,37 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         &["time.profiles"],
     ),
     (
-        "profile after the end",
-        "[time]\nend = 10\nprofiles = [5.0, 20.0]\n",
+        "absurd viscosity",
+        "[physics]\nnu_f = 1e300\n",
         &[],
-        &["time.profiles", "after time.end"],
+        &["physics.nu_f", "1e300", "valid"],
     ),
+    (
+        "name with a parent directory",
+        "name = \"../../../x\"\n",
+        &[],
+        &["`name`", "one path component"],
+    ),
+    (
+        "name with a slash",
+        "name = \"a/b\"\n",
+        &[],
+        &["`name`", "one path component"],
+    ),
+    (
+        "name with a backslash",
+        "name = \"a\\\\b\"\n",
+        &[],
+        &["`name`", "one path component"],
+    ),
+    (
+        "absolute name",
+        "name = \"/tmp/x\"\n",
+        &[],
+        &["`name`", "one path component"],
+    ),
+    ("empty name", "name = \"\"\n", &[], &["`name`"]),
+    ("name from --set", "", &["name=.."], &["--set", "`name`"]),
     (
         "bed above the domain",
         "[mesh]\nheight = 0.005\n",

@@ -64,12 +64,12 @@ fn run_writes_every_output_with_the_documented_columns() {
     {
         assert!(pr.iter().any(|h| h == c), "profiles lack {c}");
     }
-    // Profiles at 0.5 s and at the end, 250 rows each.
+    // Profiles at t = 0, 0.5 s and at the end, 250 rows each.
     let rows = csv::Reader::from_path(out.join("profiles.csv"))
         .unwrap()
         .records()
         .count();
-    assert_eq!(rows, 2 * 250);
+    assert_eq!(rows, 3 * 250);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     for k in [

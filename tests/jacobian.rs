@@ -5,6 +5,7 @@
 
 use dilatant::closures::{Closures, Form, StrainRate};
 use dilatant::mesh::{Axis, Grid};
+use dilatant::numerics::Numerics;
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::layout::{NAMES, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use dilatant::solver::lin::Sink;
@@ -170,7 +171,13 @@ fn gravity(theta_deg: f64) -> [f64; 2] {
 fn column_jacobian_matches_finite_differences() {
     for paper in [false, true] {
         let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
-        let d = Discretisation::new(grid, closures(paper), gravity(25.0), true, 1.0);
+        let d = Discretisation::new(
+            grid,
+            closures(paper),
+            gravity(25.0),
+            true,
+            &Numerics::default(),
+        );
         check(
             &d,
             if paper {
@@ -185,7 +192,13 @@ fn column_jacobian_matches_finite_differences() {
 #[test]
 fn stretched_column_jacobian_matches_finite_differences() {
     let grid = Grid::column(10, 1.0e-3, 3.0, 3e-4);
-    let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+    let d = Discretisation::new(
+        grid,
+        closures(false),
+        gravity(25.0),
+        true,
+        &Numerics::default(),
+    );
     check(&d, "stretched column");
 }
 
@@ -196,7 +209,13 @@ fn two_d_jacobian_matches_finite_differences() {
             x: Axis::uniform(3, 6e-4, periodic),
             y: Axis::uniform(6, 6e-4, false),
         };
-        let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+        let d = Discretisation::new(
+            grid,
+            closures(false),
+            gravity(25.0),
+            true,
+            &Numerics::default(),
+        );
         check(
             &d,
             if periodic {
@@ -222,7 +241,13 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
     ];
     for grid in grids {
         let ny = grid.ny();
-        let d = Discretisation::new(grid, closures(false), gravity(25.0), true, 1.0);
+        let d = Discretisation::new(
+            grid,
+            closures(false),
+            gravity(25.0),
+            true,
+            &Numerics::default(),
+        );
         let x = state(&d);
         let bdf = Bdf {
             c0: 150.0,
@@ -279,7 +304,7 @@ fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
         let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
         let c = closures(paper);
         assert_eq!(c.clear_fluid_is_linear(), !paper);
-        let d = Discretisation::new(grid, c, gravity(25.0), true, 1.0);
+        let d = Discretisation::new(grid, c, gravity(25.0), true, &Numerics::default());
         let (l, n) = (d.layout, d.len());
         let mut x = state(&d);
         // Clear fluid from row 9 up (the bed of `state` ends at row 8).

@@ -3,19 +3,26 @@
 use dilatant::case::Case;
 use dilatant::closures::Closures;
 use dilatant::mesh::Grid;
-use dilatant::simulation::{Observer, Outcome, Simulation};
+use dilatant::numerics::Numerics;
+use dilatant::simulation::{Outcome, Silent, Simulation};
 use dilatant::solver::discretisation::Discretisation;
-use dilatant::solver::layout::{P_SS, PHI, PHI_PL, UF, US};
-use dilatant::solver::stepper::{Stepper, StepperOptions};
+use dilatant::solver::layout::{Layout, P_SS, PHI, PHI_PL, UF, US, VS};
+use dilatant::solver::stepper::Stepper;
 
-struct Quiet;
-impl Observer for Quiet {}
+/// Unknown `var` of every cell row of the final state (the raw solver
+/// state: also in cells without grains, which the profiles leave empty).
+fn raw(sim: &Simulation, out: &Outcome, var: usize) -> Vec<f64> {
+    let l = Layout::new(&sim.grid);
+    (0..l.ny)
+        .map(|j| out.final_state[l.idx(0, j, var)])
+        .collect()
+}
 
 fn run(sets: &[&str]) -> (Simulation, Outcome) {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let case = Case::parse("", "test", "test", &sets).expect("valid case");
     let sim = Simulation::new(case);
-    let out = sim.run(&mut Quiet).expect("runs");
+    let out = sim.run(&mut Silent).expect("runs");
     assert!(out.stopped.is_none(), "stopped: {:?}", out.stopped);
     (sim, out)
 }
@@ -24,7 +31,8 @@ fn run(sets: &[&str]) -> (Simulation, Outcome) {
 fn static_bed_stays_at_rest_in_hydrostatic_balance() {
     let (sim, out) = run(&["physics.slope_deg=0", "time.end=20", "bed.phi0=0.58"]);
     let p = &out.final_profile;
-    let umax = p.us_x.iter().chain(&p.uf_x).chain(&p.us_y).chain(&p.uf_y);
+    let solid = p.us_x.iter().chain(&p.us_y).flatten();
+    let umax = solid.chain(&p.uf_x).chain(&p.uf_y);
     let umax = umax.map(|v| v.abs()).fold(0.0, f64::max);
     let pmax = p.p.iter().map(|v| v.abs()).fold(0.0, f64::max);
     assert!(umax < 1e-14, "velocity {umax:e} m/s");
@@ -81,7 +89,7 @@ fn grain_volume_is_conserved_over_full_runs() {
 #[test]
 fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
     // Loose: immediate surge, positive basal pore pressure, overshoot.
-    let (sim, out) = run(&["bed.phi0=0.562", "time.end=60"]);
+    let (_, out) = run(&["bed.phi0=0.562", "time.end=60"]);
     let m0 = out.grain_volume_initial;
     for s in &out.samples {
         assert!(
@@ -91,8 +99,9 @@ fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
             s.grain_volume
         );
     }
-    let v = sim.scales.velocity;
-    let peak = out.samples.iter().map(|s| s.u_surf).fold(0.0, f64::max);
+    let v = out.scales.velocity;
+    let u = |s: &dilatant::diagnostics::Sample| s.u_surf.expect("a bed surface");
+    let peak = out.samples.iter().map(u).fold(0.0, f64::max);
     let last = out.samples.last().unwrap();
     let p_max = out
         .samples
@@ -101,19 +110,19 @@ fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
         .fold(f64::MIN, f64::max);
     assert!(p_max > 1.0, "loose bed: basal p max {p_max} Pa");
     assert!(peak / v > 0.02, "loose bed: v* peak {}", peak / v);
-    let t_peak = out.samples.iter().find(|s| s.u_surf == peak).unwrap().t;
+    let t_peak = out.samples.iter().find(|s| u(s) == peak).unwrap().t;
     assert!(
         t_peak < 30.0,
         "loose bed: peak at {t_peak} s is not a surge"
     );
     assert!(
-        peak > 1.15 * last.u_surf,
+        peak > 1.15 * u(last),
         "no overshoot: peak {peak}, at 60 s {}",
-        last.u_surf
+        u(last)
     );
 
     // Dense: negative basal pore pressure and slow creep.
-    let (sim, out) = run(&["bed.phi0=0.592", "time.end=20"]);
+    let (_, out) = run(&["bed.phi0=0.592", "time.end=20"]);
     for s in out.samples.iter().skip(1) {
         assert!(
             s.p_bottom < -1.0,
@@ -121,10 +130,7 @@ fn grain_volume_is_conserved_and_pressure_signs_follow_the_packing() {
             s.p_bottom,
             s.t
         );
-        assert!(
-            s.u_surf / sim.scales.velocity < 0.003,
-            "dense bed moves: {s:?}"
-        );
+        assert!(u(s) / v < 0.003, "dense bed moves: {s:?}");
     }
     let m0 = out.grain_volume_initial;
     assert!(((out.grain_volume_final - m0) / m0).abs() < 1e-12);
@@ -139,18 +145,13 @@ fn settling_and_static_initialisations_give_the_same_bed() {
     let (sim, settled) = run(&settle);
     let (a, b) = (&stat.initial, &settled.initial);
     let cell = sim.case.mesh.height / 125.0;
-    assert!(
-        (a.phi0 - b.phi0).abs() < 2e-3,
-        "phi0 {} vs {}",
-        a.phi0,
-        b.phi0
-    );
-    assert!(
-        (a.h0 - b.h0).abs() <= 1.01 * cell,
-        "h0 {} vs {}",
-        a.h0,
-        b.h0
-    );
+    let (phi0_a, phi0_b) = (a.phi0.unwrap(), b.phi0.unwrap());
+    assert!((phi0_a - phi0_b).abs() < 2e-3, "phi0 {phi0_a} vs {phi0_b}");
+    let (h0_a, h0_b) = (a.h0.unwrap(), b.h0.unwrap());
+    assert!((h0_a - h0_b).abs() <= 1.01 * cell, "h0 {h0_a} vs {h0_b}");
+    // The sub-cell bed surface agrees within a fraction of a cell.
+    let (h_a, h_b) = (a.h_bed.unwrap(), b.h_bed.unwrap());
+    assert!((h_a - h_b).abs() <= 0.3 * cell, "h_bed {h_a} vs {h_b}");
     // Below the surface cells the profiles agree closely.
     let (pa, pb) = (&stat.profiles[0], &settled.profiles[0]);
     let top = pa.phi.iter().rposition(|&p| p > 0.55).unwrap();
@@ -169,7 +170,7 @@ fn settling_and_static_initialisations_give_the_same_bed() {
 fn decaying_shear(ny: usize, dt: f64) -> (Stepper, f64) {
     let grid = Grid::column(ny, 0.03, 1.0, 3e-4);
     let c = Closures::montella2021();
-    let disc = Discretisation::new(grid.clone(), c, [0.0, 0.0], false, 1.0);
+    let disc = Discretisation::new(grid.clone(), c, [0.0, 0.0], false, &Numerics::default());
     let l = disc.layout;
     let mut x = vec![0.0; l.len()];
     for j in 0..l.ny {
@@ -179,11 +180,11 @@ fn decaying_shear(ny: usize, dt: f64) -> (Stepper, f64) {
         x[l.idx(0, j, US)] = 1e-3 * (std::f64::consts::PI * y).sin();
         x[l.idx(0, j, UF)] = 1e-3 * (std::f64::consts::PI * y).sin();
     }
-    let opts = StepperOptions {
+    let opts = Numerics {
         tolerance: 0.1,
         dt_initial: dt,
         dt_max: dt,
-        ..StepperOptions::default()
+        ..Numerics::default()
     };
     (Stepper::new(disc, opts, 0.0, x), dt)
 }
@@ -251,7 +252,7 @@ fn drag_relaxation_is_stable_and_exact_at_large_steps() {
     // cells in 10 ms and the middle cell sees none of it.
     let grid = Grid::column(60, 3.0, 1.0, 3e-4);
     let c = Closures::montella2021();
-    let disc = Discretisation::new(grid, c.clone(), [0.0, 0.0], false, 1.0);
+    let disc = Discretisation::new(grid, c.clone(), [0.0, 0.0], false, &Numerics::default());
     let l = disc.layout;
     let (phi, us0) = (0.3, 1e-3);
     let mut x = vec![0.0; l.len()];
@@ -261,11 +262,11 @@ fn drag_relaxation_is_stable_and_exact_at_large_steps() {
         x[l.idx(0, j, US)] = us0;
         x[l.idx(0, j, P_SS)] = 0.0;
     }
-    let opts = StepperOptions {
+    let opts = Numerics {
         tolerance: 0.1,
         dt_initial: 1e-3,
         dt_max: 1e-3,
-        ..StepperOptions::default()
+        ..Numerics::default()
     };
     let mut s = Stepper::new(disc, opts, 0.0, x);
     let (ms, mf) = (phi * c.material.rho_s, (1.0 - phi) * c.material.rho_f);
@@ -324,7 +325,7 @@ fn runs_are_bit_identical() {
 /// solid velocity run away to 1e6 m/s and the step collapse at t = 1e-4 s.
 #[test]
 fn empty_cells_stay_regular_after_a_loosely_settled_tilt() {
-    let (_, out) = run(&[
+    let (sim, out) = run(&[
         "bed.phi0=0.592",
         "bed.init=settle",
         "bed.settle_time=30",
@@ -332,9 +333,8 @@ fn empty_cells_stay_regular_after_a_loosely_settled_tilt() {
         "mesh.cells_y=125",
         "time.end=0.5",
     ]);
-    let p = &out.final_profile;
-    let us = p.us_x.iter().chain(&p.us_y).map(|v| v.abs());
-    let umax = us.fold(0.0, f64::max);
+    let us = raw(&sim, &out, US).into_iter().chain(raw(&sim, &out, VS));
+    let umax = us.map(|v| v.abs()).fold(0.0, f64::max);
     assert!(umax < 0.1, "solid velocity {umax:e} m/s");
 }
 
@@ -372,14 +372,17 @@ fn negative_ghost_content_does_not_gather_at_the_top_wall() {
 /// 1.4e-3 m/s here: see the next test.)
 #[test]
 fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
-    let (_, out) = run(&[
+    let (sim, out) = run(&[
         "bed.phi0=0.592",
         "mesh.cells_y=500",
         "time.end=1",
         "time.profiles=[]",
     ]);
     let p = &out.final_profile;
-    let vmax = p.us_y.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    let vmax = raw(&sim, &out, VS)
+        .iter()
+        .map(|v| v.abs())
+        .fold(0.0, f64::max);
     assert!(vmax < 1e-2, "bed-normal solid velocity {vmax:e} m/s");
     let dry = p.phi.iter().zip(&p.p_shear).filter(|(phi, _)| **phi < 1e-3);
     let pss = dry.map(|(_, s)| s.abs()).fold(0.0, f64::max);
@@ -395,13 +398,14 @@ fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
 /// steps instead of ~160. With φ < 2e-3 dry the surface stays sharp.
 #[test]
 fn dense_start_on_a_finer_mesh_grows_no_cloud_above_the_bed() {
-    let (_, out) = run(&[
+    let (sim, out) = run(&[
         "bed.phi0=0.592",
         "mesh.cells_y=1000",
         "time.end=10",
         "time.profiles=[]",
     ]);
     let p = &out.final_profile;
+    let us_y = raw(&sim, &out, VS);
     // The bed surface: the highest cell at φ > 0.3; 0.3 mm (~2 d) above it
     // the column holds ghost grains only.
     let surface = p.phi.iter().rposition(|&phi| phi > 0.3).unwrap();
@@ -409,7 +413,7 @@ fn dense_start_on_a_finer_mesh_grows_no_cloud_above_the_bed() {
     let above = surface + (3e-4 / dy).round() as usize;
     let volume: f64 = p.phi[above..].iter().map(|phi| phi.max(0.0) * dy).sum();
     assert!(volume < 1e-9, "{volume:e} m of grains 0.3 mm above the bed");
-    let grains = p.phi[above..].iter().zip(&p.us_y[above..]);
+    let grains = p.phi[above..].iter().zip(&us_y[above..]);
     let rising = grains.filter(|(phi, _)| **phi > 1e-6).map(|(_, v)| *v);
     let rising = rising.fold(0.0, f64::max);
     assert!(rising < 1e-5, "grains rise at {rising:e} m/s above the bed");
@@ -448,7 +452,12 @@ fn kept_factors_against_none(closures: &str) {
     );
     assert!(on.stats.partial_jacobians > on.stats.jacobians / 2);
     assert_eq!(off.stats.partial_jacobians, 0);
-    let peak = |o: &Outcome| o.samples.iter().map(|s| s.u_surf).fold(0.0, f64::max);
+    let peak = |o: &Outcome| {
+        o.samples
+            .iter()
+            .filter_map(|s| s.u_surf)
+            .fold(0.0, f64::max)
+    };
     let p_max = |o: &Outcome| {
         o.samples
             .iter()
@@ -459,7 +468,11 @@ fn kept_factors_against_none(closures: &str) {
     for (what, a, b) in [
         ("u_surf peak", peak(&on), peak(&off)),
         ("p_bottom max", p_max(&on), p_max(&off)),
-        ("u_surf at 20 s", last(&on).u_surf, last(&off).u_surf),
+        (
+            "u_surf at 20 s",
+            last(&on).u_surf.unwrap(),
+            last(&off).u_surf.unwrap(),
+        ),
         ("p_bottom at 20 s", last(&on).p_bottom, last(&off).p_bottom),
     ] {
         let rel = ((a - b) / b).abs();

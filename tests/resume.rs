@@ -97,8 +97,10 @@ fn sigterm_then_resume_is_bit_identical_to_an_uninterrupted_run() {
             "{file} differs after resume"
         );
     }
-    // A finished run leaves no checkpoint behind.
-    assert!(!d.join("split/checkpoint.json").exists());
+    // A finished run keeps its final checkpoint, from which it can be
+    // extended.
+    let cp = std::fs::read_to_string(d.join("split/checkpoint.json")).unwrap();
+    assert!(cp.contains("\"finished\":true"), "not a final checkpoint");
 }
 
 #[test]
@@ -162,9 +164,11 @@ fn a_checkpoint_of_another_case_or_version_is_refused() {
     // Another version.
     let path = d.join("run/checkpoint.json");
     let text = std::fs::read_to_string(&path).unwrap();
-    let version = format!("\"version\":\"{}\"", env!("CARGO_PKG_VERSION"));
-    assert!(text.contains(&version));
-    std::fs::write(&path, text.replace(&version, "\"version\":\"0.0.0-old\"")).unwrap();
+    let mut cp: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let version = cp["version"].as_str().unwrap().to_string();
+    assert!(version.starts_with(env!("CARGO_PKG_VERSION")), "{version}");
+    cp["version"] = "0.0.0-old".into();
+    std::fs::write(&path, cp.to_string()).unwrap();
     let out = resume(d, "run");
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("0.0.0-old"));
@@ -236,7 +240,8 @@ fn an_unwritable_output_directory_is_a_clear_error() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // An I/O failure, not bad input (2) or a failed run (1).
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(
         stderr.contains("file/out") && !stderr.contains("panicked"),
         "{stderr}"

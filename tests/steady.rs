@@ -25,11 +25,8 @@
 //! reasons above, and match the column reference.
 
 use dilatant::case::Case;
-use dilatant::simulation::{Observer, Simulation};
+use dilatant::simulation::{Silent, Simulation};
 use dilatant::steady::{steady_flow, steady_state};
-
-struct Quiet;
-impl Observer for Quiet {}
 
 /// The case of one combination (closures, rheology preset, slope).
 fn sets(closures: &str, preset: &str, slope: f64) -> Vec<String> {
@@ -50,7 +47,8 @@ fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
     let reference = steady_flow(c, slope, 9.81, 3.05e-3, Some(height), 2000).expect("above yield");
     let mut all = base;
     all.extend([
-        // The bed surface is where φ drops below half the steady packing.
+        // φ0 of the start is defined with φ_top (eq. 2.19): below the
+        // steady packing, which may be below the default 0.55.
         format!("bed.phi_top={}", 0.5 * closed.phi),
         // The steady packing may be below the loosest static bed (φ_pl,0 at
         // its lower clip): start a little denser and let it dilate.
@@ -58,7 +56,7 @@ fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
         format!("time.end={t_end}"),
     ]);
     let sim = Simulation::new(Case::parse("", "steady", "steady", &all).unwrap());
-    let out = sim.run(&mut Quiet).unwrap();
+    let out = sim.run(&mut Silent).unwrap();
     assert!(out.stopped.is_none(), "{:?}", out.stopped);
     let last = out.samples.last().unwrap();
     let before = out
@@ -67,9 +65,9 @@ fn check(closures: &str, preset: &str, slope: f64, t_end: f64) {
         .rev()
         .find(|s| s.t <= t_end - 200.0)
         .unwrap();
-    let u = last.u_surf;
+    let u = last.u_surf.expect("a bed surface");
     let name = format!("{closures}/{preset}/{slope}°");
-    let drift = (u - before.u_surf).abs() / u;
+    let drift = (u - before.u_surf.expect("a bed surface")).abs() / u;
     let error = (u - reference.u_surf) / reference.u_surf;
     println!(
         "{name}: u_surf {u:.6e}, reference {:.6e} ({:+.2} %, clip binds on {:.0} % of the load), \

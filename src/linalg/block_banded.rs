@@ -15,11 +15,8 @@
 //! the outer blocks cost only their non-zero columns (tracked as masks).
 //! Blocks are stored by columns (`block[c][r]` is entry (r, c)), so that
 //! every kernel runs over contiguous columns of M values and vectorises.
-//! Entries still farther from the diagonal (none in a column of the
-//! present discretisation) are kept aside, and the full system is then
-//! solved by GMRES with the factored band T as right preconditioner:
-//! (T + E) T⁻¹ = I + E T⁻¹, so an iteration costs one application of T⁻¹
-//! and a product with the few extra entries E.
+//! The discretisation of a column couples no rows farther apart; an entry
+//! beyond the band is a programming error (it panics).
 //! Blocks have a compile-time size so that the inner loops unroll.
 //!
 //! The rows are stored and eliminated in *reverse* order (internal row
@@ -47,17 +44,12 @@ pub struct BlockBanded<const M: usize> {
     /// Bit c set: column c of `lower2[j]` / `upper2[j]` may be non-zero.
     lower2_cols: Vec<u32>,
     upper2_cols: Vec<u32>,
-    /// Entries beyond two block rows: (row, col, value).
-    extra: Vec<(usize, usize, f64)>,
     /// X_j = D'_j⁻¹ U'_j and Z_j = D'_j⁻¹ U2_j of the factorisation
     /// (`diag` then holds D'_j⁻¹, `lower` the reduced L'_j).
     x: Vec<Block<M>>,
     z: Vec<Block<M>>,
     row_scale_internal: Vec<f64>,
     col_scale: Vec<f64>,
-    gmres: Gmres,
-    /// GMRES iterations of the last solve.
-    pub last_iterations: usize,
     /// Internal rows `0..frozen` keep the factors of an earlier
     /// factorisation: `add` drops their entries, `clear` keeps them, and
     /// `solve` equilibrates and factors only the rows after them.
@@ -69,20 +61,6 @@ pub struct BlockBanded<const M: usize> {
     /// The right-hand side in internal order.
     work: Vec<f64>,
 }
-
-/// Krylov workspace.
-struct Gmres {
-    basis: Vec<Vec<f64>>,
-    z: Vec<f64>,
-    w: Vec<f64>,
-    r: Vec<f64>,
-}
-
-/// Most GMRES iterations per solve (the preconditioner misses only a few
-/// two-row couplings, so a handful suffice).
-const GMRES_MAX: usize = 30;
-/// Relative residual at which GMRES stops.
-const GMRES_TOL: f64 = 1e-12;
 
 /// y += A x.
 #[inline(always)]
@@ -267,18 +245,10 @@ impl<const M: usize> BlockBanded<M> {
             upper2: blocks(),
             lower2_cols: vec![0; n],
             upper2_cols: vec![0; n],
-            extra: Vec::new(),
             x: blocks(),
             z: blocks(),
             row_scale_internal: vec![0.0; n * M],
             col_scale: vec![0.0; n * M],
-            gmres: Gmres {
-                basis: (0..=GMRES_MAX).map(|_| vec![0.0; n * M]).collect(),
-                z: vec![0.0; n * M],
-                w: vec![0.0; n * M],
-                r: vec![0.0; n * M],
-            },
-            last_iterations: 0,
             frozen: 0,
             factored: false,
             row_scale_physical: vec![0.0; n * M],
@@ -307,7 +277,6 @@ impl<const M: usize> BlockBanded<M> {
                 *m = 0;
             }
         }
-        self.extra.clear();
         if f == 0 {
             self.factored = false;
         }
@@ -319,10 +288,9 @@ impl<const M: usize> BlockBanded<M> {
     /// only rows `0..from` are. The solves then use the Jacobian of those
     /// rows as it was at the last full factorisation, an inexact Newton
     /// step that is exact where those rows are linear. Returns whether the
-    /// rows were frozen: only the factors of a successful solve without
-    /// entries beyond the band can be kept.
+    /// rows were frozen: only the factors of a successful solve can be kept.
     pub fn freeze_rows_from(&mut self, from: usize) -> bool {
-        if !self.factored || !self.extra.is_empty() || from >= self.n || self.frozen > 0 {
+        if !self.factored || from >= self.n || self.frozen > 0 {
             return false;
         }
         self.frozen = self.n - from;
@@ -350,11 +318,6 @@ impl<const M: usize> BlockBanded<M> {
         for (a, b) in v.chunks_exact(M).zip(out.chunks_exact_mut(M).rev()) {
             b.copy_from_slice(a);
         }
-    }
-
-    /// Number of assembled entries beyond two block rows.
-    pub fn extra_entries(&self) -> usize {
-        self.extra.len()
     }
 
     /// Number of non-zero columns in the blocks two rows off the diagonal.
@@ -385,9 +348,6 @@ impl<const M: usize> BlockBanded<M> {
                 mat_vec_add(&self.upper2[j], &part(j + 2), &mut s);
             }
             y[j * M..(j + 1) * M].copy_from_slice(&s);
-        }
-        for &(r, c, v) in &self.extra {
-            y[r] += v * x[c];
         }
         Self::reverse_blocks(&y, y_physical);
     }
@@ -521,9 +481,6 @@ impl<const M: usize> BlockBanded<M> {
                 scale(&mut self.upper2[j], j + 2, self.upper2_cols[j]);
             }
         }
-        for e in self.extra.iter_mut() {
-            e.2 *= self.row_scale_internal[e.0] * self.col_scale[e.1];
-        }
         Self::reverse_blocks(&self.row_scale_internal, &mut self.row_scale_physical);
         Ok(())
     }
@@ -573,7 +530,7 @@ impl<const M: usize> BlockBanded<M> {
     }
 
     /// Applies the factored band: b ← T⁻¹ b.
-    fn precondition(&self, b: &mut [f64]) {
+    fn substitute(&self, b: &mut [f64]) {
         let n = self.n;
         let part = segment::<M>;
         for j in 0..n {
@@ -608,13 +565,6 @@ impl<const M: usize> BlockBanded<M> {
         }
     }
 
-    /// y += E x with the equilibrated entries E outside the band.
-    fn extra_multiply_add(&self, x: &[f64], y: &mut [f64]) {
-        for &(r, c, v) in &self.extra {
-            y[r] += v * x[c];
-        }
-    }
-
     /// Solves J x = b in place. Consumes the assembled matrix: assemble again
     /// before the next solve.
     pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
@@ -633,12 +583,7 @@ impl<const M: usize> BlockBanded<M> {
             *bi *= s;
         }
         self.factor()?;
-        if self.extra.is_empty() {
-            self.precondition(b);
-            self.last_iterations = 0;
-        } else {
-            self.last_iterations = self.gmres(b)?;
-        }
+        self.substitute(b);
         for (bi, s) in b.iter_mut().zip(&self.col_scale) {
             *bi *= s;
         }
@@ -646,111 +591,6 @@ impl<const M: usize> BlockBanded<M> {
             return Err(LinearError::SingularBlock { block: self.n });
         }
         Ok(())
-    }
-
-    /// Right-preconditioned GMRES for A x = b (b in, x out), from x0 = T⁻¹ b.
-    fn gmres(&mut self, b: &mut [f64]) -> Result<usize, LinearError> {
-        let len = b.len();
-        let mut g = std::mem::replace(
-            &mut self.gmres,
-            Gmres {
-                basis: Vec::new(),
-                z: Vec::new(),
-                w: Vec::new(),
-                r: Vec::new(),
-            },
-        );
-        // x0 = T⁻¹ b; r0 = b - A x0 = b - (T + E) T⁻¹ b = -E x0. With the
-        // exact factorisation of T as right preconditioner, A T⁻¹ v is
-        // v + E T⁻¹ v: only the few entries outside the band are multiplied.
-        let bnorm = norm(b);
-        let mut x = b.to_vec();
-        self.precondition(&mut x);
-        g.r.fill(0.0);
-        self.extra_multiply_add(&x, &mut g.r);
-        for v in g.r.iter_mut() {
-            *v = -*v;
-        }
-        let beta = norm(&g.r);
-        let mut iterations = 0;
-        if beta > GMRES_TOL * bnorm {
-            let m = GMRES_MAX;
-            let mut h = vec![[0.0f64; GMRES_MAX + 1]; GMRES_MAX];
-            let (mut cs, mut sn) = ([0.0; GMRES_MAX], [0.0; GMRES_MAX]);
-            let mut e = [0.0f64; GMRES_MAX + 1];
-            e[0] = beta;
-            for k in 0..len {
-                g.basis[0][k] = g.r[k] / beta;
-            }
-            let mut used = 0;
-            for it in 0..m {
-                // w = A T⁻¹ v_it = v_it + E T⁻¹ v_it.
-                g.z.copy_from_slice(&g.basis[it]);
-                self.precondition(&mut g.z);
-                g.w.copy_from_slice(&g.basis[it]);
-                self.extra_multiply_add(&g.z, &mut g.w);
-                for i in 0..=it {
-                    let hij = dot(&g.w, &g.basis[i]);
-                    h[it][i] = hij;
-                    for (w, v) in g.w.iter_mut().zip(&g.basis[i]) {
-                        *w -= hij * v;
-                    }
-                }
-                let hn = norm(&g.w);
-                h[it][it + 1] = hn;
-                if hn > 0.0 {
-                    let inv = 1.0 / hn;
-                    for (v, w) in g.basis[it + 1].iter_mut().zip(&g.w) {
-                        *v = w * inv;
-                    }
-                }
-                for i in 0..it {
-                    let t = cs[i] * h[it][i] + sn[i] * h[it][i + 1];
-                    h[it][i + 1] = -sn[i] * h[it][i] + cs[i] * h[it][i + 1];
-                    h[it][i] = t;
-                }
-                let d = (h[it][it] * h[it][it] + h[it][it + 1] * h[it][it + 1]).sqrt();
-                cs[it] = h[it][it] / d;
-                sn[it] = h[it][it + 1] / d;
-                h[it][it] = d;
-                h[it][it + 1] = 0.0;
-                e[it + 1] = -sn[it] * e[it];
-                e[it] *= cs[it];
-                used = it + 1;
-                if e[it + 1].abs() <= GMRES_TOL * bnorm || hn == 0.0 {
-                    break;
-                }
-            }
-            let mut y = [0.0f64; GMRES_MAX];
-            for i in (0..used).rev() {
-                let mut s = e[i];
-                for k in (i + 1)..used {
-                    s -= h[k][i] * y[k];
-                }
-                y[i] = s / h[i][i];
-            }
-            g.z.fill(0.0);
-            for (yi, v) in y.iter().zip(&g.basis).take(used) {
-                for (z, b) in g.z.iter_mut().zip(v) {
-                    *z += yi * b;
-                }
-            }
-            self.precondition(&mut g.z);
-            for (xk, z) in x.iter_mut().zip(&g.z) {
-                *xk += z;
-            }
-            iterations = used;
-            if crate::debug::switches().gmres {
-                eprintln!(
-                    "gmres {used} its, residual {:.3e} of {:.3e}",
-                    e[used].abs(),
-                    bnorm
-                );
-            }
-        }
-        b.copy_from_slice(&x);
-        self.gmres = g;
-        Ok(iterations)
     }
 }
 
@@ -777,32 +617,9 @@ impl<const M: usize> Sink for BlockBanded<M> {
             self.upper2[br][c][r] += value;
             self.upper2_cols[br] |= 1 << c;
         } else {
-            self.extra.push((br * M + r, bc * M + c, value));
+            panic!("BlockBanded: entry ({row}, {col}) lies beyond two block rows of the diagonal");
         }
     }
-}
-
-/// Dot product with four partial sums (vectorises; the order is fixed, so
-/// results are deterministic).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for k in 0..4 {
-            s[k] += x[k] * y[k];
-        }
-    }
-    (s[0] + s[1]) + (s[2] + s[3]) + tail
-}
-
-fn norm(a: &[f64]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 #[cfg(test)]
@@ -886,9 +703,8 @@ mod tests {
     }
 
     /// The entries (row, column, value) of a system with couplings two
-    /// block rows away (exactly factored) and, with `far`, three rows away
-    /// (left to GMRES), with diagonal shift `shift`.
-    fn banded_entries(far: bool, shift: f64) -> Vec<(usize, u32, f64)> {
+    /// block rows away, with diagonal shift `shift`.
+    fn banded_entries(shift: f64) -> Vec<(usize, u32, f64)> {
         const M: usize = 3;
         let n = 30;
         let mut e = Vec::new();
@@ -903,16 +719,13 @@ mod tests {
                 e.push((k, (k + 2 * M) as u32, 0.7));
                 e.push((k + 2 * M, (k + 1) as u32, -0.4 - 0.1 * shift));
             }
-            if far && k + 3 * M < n * M && k % 7 == 0 {
-                e.push((k, (k + 3 * M) as u32, 0.3));
-            }
         }
         e
     }
 
-    fn banded_system(far: bool) -> (BlockBanded<3>, Vec<f64>) {
+    fn banded_system() -> (BlockBanded<3>, Vec<f64>) {
         let mut a = BlockBanded::<3>::new(30);
-        for (r, c, v) in banded_entries(far, 0.0) {
+        for (r, c, v) in banded_entries(0.0) {
             a.add(r, c, v);
         }
         let x: Vec<f64> = (0..a.n * 3).map(|k| 1.0 + (k as f64).cos()).collect();
@@ -925,7 +738,7 @@ mod tests {
     #[test]
     fn frozen_rows_keep_their_factors() {
         const M: usize = 3;
-        let (mut a, x) = banded_system(false);
+        let (mut a, x) = banded_system();
         let mut b = vec![0.0; x.len()];
         assert!(!a.freeze_rows_from(10), "nothing factored yet");
         a.multiply(&x, &mut b);
@@ -935,7 +748,7 @@ mod tests {
         assert_eq!(a.frozen_from(), Some(from));
         // Re-assemble a different matrix: the frozen rows drop their part.
         a.clear();
-        for (r, c, v) in banded_entries(false, 1.5) {
+        for (r, c, v) in banded_entries(1.5) {
             a.add(r, c, v);
         }
         let rhs: Vec<f64> = (0..x.len()).map(|k| (0.3 * k as f64).sin()).collect();
@@ -943,12 +756,12 @@ mod tests {
         a.solve(&mut sol).unwrap();
         // The hybrid matrix, assembled in full.
         let mut h = BlockBanded::<M>::new(30);
-        for (r, c, v) in banded_entries(false, 1.5) {
+        for (r, c, v) in banded_entries(1.5) {
             if r / M < from {
                 h.add(r, c, v);
             }
         }
-        for (r, c, v) in banded_entries(false, 0.0) {
+        for (r, c, v) in banded_entries(0.0) {
             if r / M >= from {
                 h.add(r, c, v);
             }
@@ -959,7 +772,7 @@ mod tests {
         assert!(err < 1e-12, "hybrid residual {err:e}");
         // The new matrix itself is not what was solved.
         let mut new = BlockBanded::<M>::new(30);
-        for (r, c, v) in banded_entries(false, 1.5) {
+        for (r, c, v) in banded_entries(1.5) {
             new.add(r, c, v);
         }
         new.multiply(&sol, &mut back);
@@ -968,7 +781,7 @@ mod tests {
         // Unfrozen, the next assembly is factored in full again.
         a.unfreeze();
         a.clear();
-        for (r, c, v) in banded_entries(false, 1.5) {
+        for (r, c, v) in banded_entries(1.5) {
             a.add(r, c, v);
         }
         let mut full = rhs.clone();
@@ -980,21 +793,19 @@ mod tests {
 
     #[test]
     fn two_row_couplings_are_factored_exactly() {
-        for far in [false, true] {
-            let (mut a, x) = banded_system(far);
-            assert!(a.outer_columns() > 0);
-            assert_eq!(a.extra_entries() > 0, far);
-            let mut b = vec![0.0; x.len()];
-            a.multiply(&x, &mut b);
-            a.solve(&mut b).unwrap();
-            let err = max_diff(&x, &b);
-            assert!(
-                err < 1e-10,
-                "far {far}: max error {err:e}, {} iterations",
-                a.last_iterations
-            );
-            // Without farther couplings the factorisation is the solve.
-            assert_eq!(a.last_iterations == 0, !far);
-        }
+        let (mut a, x) = banded_system();
+        assert!(a.outer_columns() > 0);
+        let mut b = vec![0.0; x.len()];
+        a.multiply(&x, &mut b);
+        a.solve(&mut b).unwrap();
+        let err = max_diff(&x, &b);
+        assert!(err < 1e-10, "max error {err:e}");
+    }
+
+    #[test]
+    #[should_panic(expected = "beyond two block rows")]
+    fn an_entry_beyond_the_band_is_refused() {
+        let mut a = BlockBanded::<3>::new(10);
+        a.add(0, 9, 1.0);
     }
 }

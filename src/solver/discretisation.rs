@@ -24,39 +24,17 @@
 //!
 //! Every quantity is a [`Lin`] so the same code yields the Jacobian.
 
-use super::layout::{Layout, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::{Lin, Sink, emit, emit_product};
 use crate::closures::{Closures, strain};
 use crate::mesh::Grid;
-
-/// Particle pressure, in units of the regularisation floor P_min, at or
-/// below which the frictional viscosity is lagged
-/// (see [`Discretisation::freeze_viscosity`]).
-const GHOST_PRESSURE_FACTOR: f64 = 10.0;
-
-/// Solid fraction below which a cell counts as dry: its shear-induced
-/// pressure relaxes to zero on [`DRY_TIME`], with the weight (1 - φ/φ_dry)².
-/// Without it, p_ss advected out of the bed surface into the ghost
-/// suspension (φ ~ 1e-5, where the physical relaxation K2 φ ‖D‖ is nil)
-/// stays, and its gradient drives a spurious upward jet of ghost grains
-/// (docs/NUMERICS.md §6). At 1e-3 (0.1.0–0.1.8) fine meshes grew a cloud
-/// of grains at φ just above it, lifted by the p_ss they carried; with
-/// 2e-3 no cloud grows on 500–2000 cells, and the bench's five
-/// trajectories take 3 % more Newton iterations (1e-2 doubles them).
-const DRY_PHI: f64 = 2e-3;
-/// Relaxation time of p_ss in dry cells [s]. It must beat the advection of
-/// p_ss out of the surface cell, |u^s_y| / Δy: at 1 ms it did on 250 cells
-/// but not on 500 (the dense run's jet, 0.1.4–0.1.7); 0.1 ms holds on 1000.
-const DRY_TIME: f64 = 1e-4;
+use crate::numerics::Numerics;
 
 /// Rows beyond a residual window whose cell and corner quantities are
 /// computed: its residuals read them one row away (the test
 /// `windowed_residual_equals_full_residual_in_its_rows` fails with 0), and
 /// one more is a margin.
 const HALO: usize = 2;
-
-/// Half-width of the smoothed upwind switch on the normal velocity [m/s].
-const UPWIND_WIDTH: f64 = 1e-9;
 
 /// The time-derivative approximation ∂q/∂t ≈ c0 q + hist\[q\] for one step.
 #[derive(Clone, Debug)]
@@ -75,8 +53,19 @@ pub struct Discretisation {
     pub gravity: [f64; 2],
     /// Whether φ_pl evolves (off during settling: φ_pl frozen).
     pub dilatancy: bool,
-    /// Drag floor that keeps the solid momentum regular where φ → 0 [kg m^-3 s^-1].
+    /// Drag floor that keeps the solid momentum regular where φ → 0
+    /// [kg m^-3 s^-1] (`solver.beta_floor`).
     pub beta_floor: f64,
+    /// Solid fraction below which a cell is dry: its shear-induced pressure
+    /// relaxes to zero on `dry_time`, with the weight (1 - φ/φ_dry)²
+    /// (`solver.dry_phi`, docs/NUMERICS.md §6 item 3). Without it, p_ss
+    /// advected out of the bed surface into the ghost suspension (where
+    /// the physical relaxation K2 φ ‖D‖ is nil) stays, and its gradient
+    /// drives a spurious upward jet of ghost grains.
+    pub dry_phi: f64,
+    /// Relaxation time of p_ss in dry cells \[s\] (`solver.dry_time`); it
+    /// must beat the advection of p_ss out of the surface cell, |u^s_y|/Δy.
+    pub dry_time: f64,
     /// The cell whose mixture equation is replaced by p = 0.
     pub p_ref_cell: (usize, usize),
     /// Particle pressure at or below which the frictional viscosity is
@@ -118,6 +107,15 @@ struct CornerQ {
     dxy: [Lin<4>; 2],
     /// Viscosities per phase: ρs ν^s and η_eff (τ_xy = 2 visc D_xy).
     visc: [Lin<48>; 2],
+}
+
+/// Cell-centre fields of a state (see [`Discretisation::cell_fields`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CellFields {
+    /// Particle pressure P = max(p_c + p_ss, P_min) \[Pa\].
+    pub p: Vec<f64>,
+    /// ‖D^s‖ \[s^-1\].
+    pub strain: Vec<f64>,
 }
 
 /// Scratch memory for an assembly, allocated once per grid.
@@ -187,18 +185,22 @@ struct Face {
 }
 
 impl Discretisation {
+    /// The discrete problem on `grid` with the regularisations of `numerics`.
     pub fn new(
         grid: Grid,
         closures: Closures,
         gravity: [f64; 2],
         dilatancy: bool,
-        beta_floor: f64,
+        numerics: &Numerics,
     ) -> Self {
         let layout = Layout::new(&grid);
         let p_ref_cell = (0, grid.ny() - 1);
         Discretisation {
-            ghost_pressure: GHOST_PRESSURE_FACTOR * closures.p_min,
-            upwind_width: UPWIND_WIDTH,
+            ghost_pressure: numerics.ghost_pressure_factor * closures.p_min,
+            upwind_width: numerics.upwind_width,
+            beta_floor: numerics.beta_floor,
+            dry_phi: numerics.dry_phi,
+            dry_time: numerics.dry_time,
             values_only: std::cell::Cell::new(false),
             flat_x: grid.is_column(),
             grid,
@@ -206,7 +208,6 @@ impl Discretisation {
             closures,
             gravity,
             dilatancy,
-            beta_floor,
             p_ref_cell,
         }
     }
@@ -377,10 +378,30 @@ impl Discretisation {
         ws.recording = false;
     }
 
-    /// Makes every frictional viscosity implicit (no frozen locations).
-    pub fn unfreeze_viscosity(&self, ws: &mut Workspace) {
-        ws.frozen_cells.fill(None);
-        ws.frozen_corners.fill(None);
+    /// The particle pressure P and the solid strain-rate norm ‖D^s‖ at the
+    /// cell centres of state `x` (indexed j nx + i) in the rows of cells
+    /// `rows` (NaN elsewhere), computed by the same operators as the
+    /// residual, so that diagnostics agree with the solver at walls and on
+    /// graded grids.
+    pub fn cell_fields(
+        &self,
+        x: &[f64],
+        ws: &mut Workspace,
+        rows: std::ops::Range<usize>,
+    ) -> CellFields {
+        self.values_only.set(true);
+        self.prepare(x, ws, rows.clone());
+        self.values_only.set(false);
+        let nx = self.grid.nx();
+        let mut f = CellFields {
+            p: vec![f64::NAN; ws.cells.len()],
+            strain: vec![f64::NAN; ws.cells.len()],
+        };
+        for k in rows.start * nx..rows.end * nx {
+            f.p[k] = ws.cells[k].p.v;
+            f.strain[k] = ws.cells[k].strain.v;
+        }
+        f
     }
 
     /// Fluid effective dynamic viscosity as a Lin of (φ, ‖D^s‖, P), into `out`.
@@ -990,12 +1011,13 @@ impl Discretisation {
                     .grad(s.d_p_ss, &p_ss);
                 emit(r, sink, self.layout.idx(i, j, P_SS), -1.0, &src);
                 // Dry cells: no grains, no shear-induced pressure.
-                if phi.v < DRY_PHI {
-                    let gap = 1.0 - phi.v / DRY_PHI;
+                if phi.v < self.dry_phi {
+                    let (dry_phi, dry_time) = (self.dry_phi, self.dry_time);
+                    let gap = 1.0 - phi.v / dry_phi;
                     let k = self.layout.idx(i, j, P_SS);
-                    r[k] += p_ss.v * gap * gap / DRY_TIME;
-                    sink.add(k, k as u32, gap * gap / DRY_TIME);
-                    let dphi = -2.0 * p_ss.v * gap / (DRY_PHI * DRY_TIME);
+                    r[k] += p_ss.v * gap * gap / dry_time;
+                    sink.add(k, k as u32, gap * gap / dry_time);
+                    let dphi = -2.0 * p_ss.v * gap / (dry_phi * dry_time);
                     sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
                 }
                 if cell == self.p_ref_cell {
@@ -1023,12 +1045,4 @@ impl Discretisation {
     pub fn is_empty(&self) -> bool {
         self.layout.is_empty()
     }
-
-    /// Slots that carry an independent time derivative (for the BDF history).
-    pub fn has_time_derivative(var: usize) -> bool {
-        var != P
-    }
-
-    /// NV re-exported for callers that size per-unknown arrays.
-    pub const NV: usize = NV;
 }

@@ -12,71 +12,55 @@
 //! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
 
 use super::discretisation::{Bdf, Discretisation, Workspace};
-use super::layout::{NV, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, SparseLu};
+use crate::numerics::Numerics;
 
-/// Accuracy and robustness settings of the integrator.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StepperOptions {
-    /// Relative tolerance; absolute tolerances are `tolerance × scale`.
-    pub tolerance: f64,
-    /// Absolute scales per slot: φ, p, φ_pl, p_ss, u^s_x, u^f_x, u^s_y, u^f_y.
-    pub scales: [f64; NV],
-    /// Newton converges when the weighted RMS update is below this fraction
-    /// of the step tolerance.
-    pub newton_fraction: f64,
-    pub newton_max_iter: usize,
-    /// Smallest step before the run is declared failed \[s\].
-    pub dt_min: f64,
-    /// Largest step \[s\].
-    pub dt_max: f64,
-    /// First step of a stage \[s\].
-    pub dt_initial: f64,
-    /// Largest growth ratio h_{n+1}/h_n (BDF2 is zero-stable below 1+√2).
-    pub max_ratio: f64,
-    /// Keep the factors of the grain-free rows above a bed through an
-    /// attempt's Newton iterations (column grids only).
-    pub reuse_clear_fluid: bool,
+/// Developer diagnostics printed to stderr while stepping (they change
+/// nothing): `dilatant run --trace newton=T,cells,error,fail`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trace {
+    /// Every Newton iteration from this simulated time on.
+    pub newton_from: Option<f64>,
+    /// With the Newton trace, the cells around the largest update.
+    pub cells: bool,
+    /// The local error and its largest component of every attempt.
+    pub error: bool,
+    /// Every failed Newton attempt.
+    pub fail: bool,
 }
 
-impl Default for StepperOptions {
-    fn default() -> Self {
-        StepperOptions {
-            tolerance: 1e-4,
-            scales: [1e-3, 1.0, 1e-3, 1.0, 1e-5, 1e-5, 1e-6, 1e-6],
-            newton_fraction: 0.01,
-            newton_max_iter: 20,
-            dt_min: 1e-9,
-            dt_max: 2.0,
-            dt_initial: 1e-4,
-            max_ratio: 2.0,
-            reuse_clear_fluid: true,
+impl Trace {
+    /// Parses a comma-separated list: `newton[=T]`, `cells`, `error`, `fail`.
+    pub fn parse(spec: &str) -> Result<Trace, String> {
+        let mut t = Trace::default();
+        for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            match item.split_once('=') {
+                Some(("newton", v)) => {
+                    let from = v
+                        .parse::<f64>()
+                        .map_err(|_| format!("--trace: `newton={v}`: the time must be a number"))?;
+                    t.newton_from = Some(from);
+                }
+                None if item == "newton" => t.newton_from = Some(0.0),
+                None if item == "cells" => t.cells = true,
+                None if item == "error" => t.error = true,
+                None if item == "fail" => t.fail = true,
+                _ => {
+                    return Err(format!(
+                        "--trace: unknown item `{item}`; valid: newton[=T], cells, error, fail"
+                    ));
+                }
+            }
         }
+        Ok(t)
     }
 }
 
-/// A row of cells is grain-free when |φ| is below this in all of its cells
-/// and in every row above it (the ghost suspension above a settled bed
-/// decays from 1e-5 to round-off, ~1e-25, within a few cells).
-const EMPTY_PHI: f64 = 1e-10;
 /// Grain-free rows just above the last row with grains that are still
 /// assembled and factored at every Newton iteration.
 const EMPTY_ROWS_ACTIVE: usize = 2;
-
-/// Pressure scale of the φ_pl error weight [Pa].
-const PRESSURE_SCALE: f64 = 1.0;
-
-/// Largest negative φ accepted: the smoothed upwind flux is not exactly
-/// positivity-preserving in the ghost suspension above the bed (φ ~ 1e-5).
-const PHI_UNDERSHOOT: f64 = 1e-6;
-
-/// Backtracking halvings tried per Newton update.
-const LINE_SEARCH_HALVINGS: usize = 10;
-
-/// Widest window of rows (cells) whose residual a line-search trial
-/// assembles alone; wider ones are assembled in full.
-const WINDOW_MAX_ROWS: usize = 24;
 
 /// Row-equilibrated residual norm, the line-search merit function.
 fn merit(r: &[f64], scale: &[f64]) -> f64 {
@@ -184,7 +168,9 @@ pub struct StepperState {
 /// Integrates one stage of the model in time.
 pub struct Stepper {
     pub disc: Discretisation,
-    pub opts: StepperOptions,
+    pub opts: Numerics,
+    /// Developer diagnostics (stderr).
+    pub trace: Trace,
     ws: Workspace,
     solver: LinearSolver,
     /// Time of `x`.
@@ -223,20 +209,8 @@ pub struct Stepper {
     pub stats: Stats,
 }
 
-/// Step reduction after a Newton failure. Measured on the four figure-2
-/// runs: 0.5 needs ~15 % less work than 0.25 (125 and 250 cells).
-const NEWTON_FAILURE_FACTOR: f64 = 0.5;
-/// Consecutive Newton failures in one step that raise the rescue level.
-const RESCUE_AFTER_FAILURES: usize = 3;
-/// Factor on the lagging threshold per rescue level.
-const RESCUE_FACTOR: f64 = 100.0;
-/// Highest rescue level (threshold 1e-5 Pa × 100³ = 10 Pa).
-const RESCUE_MAX_LEVEL: i32 = 3;
-/// Accepted steps after which the rescue level is lowered again.
-const RESCUE_HOLD_STEPS: usize = 50;
-
 impl Stepper {
-    pub fn new(disc: Discretisation, opts: StepperOptions, t: f64, x: Vec<f64>) -> Stepper {
+    pub fn new(disc: Discretisation, opts: Numerics, t: f64, x: Vec<f64>) -> Stepper {
         let n = disc.len();
         assert_eq!(x.len(), n);
         let solver = if disc.grid.is_column() {
@@ -284,6 +258,7 @@ impl Stepper {
             stats: Stats::default(),
             disc,
             opts,
+            trace: Trace::default(),
         }
     }
 
@@ -326,8 +301,10 @@ impl Stepper {
                     let k = b + var;
                     let mag = self.x[k].abs().max(self.trial[k].abs());
                     let mut w = match var {
-                        PHI | PHI_PL => tol * self.opts.scales[var],
-                        _ => tol * (self.opts.scales[var] + mag),
+                        PHI | PHI_PL => tol * self.opts.phi_scale,
+                        P | P_SS => tol * (self.opts.pressure_scale + mag),
+                        US | UF => tol * (self.opts.velocity_scale + mag),
+                        _ => tol * (self.opts.normal_velocity_scale + mag),
                     };
                     if var == PHI_PL {
                         // An error in φ_pl matters through the contact
@@ -337,7 +314,7 @@ impl Stepper {
                         let p = pc.value + self.trial[b + P_SS].max(0.0);
                         let sensitivity = pc.d_phi_pl.abs();
                         w = if sensitivity > 0.0 {
-                            w.max(tol * (PRESSURE_SCALE + p) / sensitivity)
+                            w.max(tol * (self.opts.pressure_scale + p) / sensitivity)
                         } else {
                             f64::INFINITY
                         };
@@ -349,7 +326,7 @@ impl Stepper {
                         let phi_c = 0.5 * (self.trial[b + PHI] + phi_above(&self.trial));
                         let beta = closures.drag(phi_c, 0.0).value + self.disc.beta_floor;
                         let h = self.disc.grid.y.centre_distance(j + 1);
-                        w = w.max(tol * PRESSURE_SCALE / (beta * h));
+                        w = w.max(tol * self.opts.pressure_scale / (beta * h));
                     }
                     if var == US || var == VS {
                         let phi = if var == US {
@@ -527,7 +504,7 @@ impl Stepper {
                 self.r_full.fill(0.0);
             }
             let mut hot = window.clone();
-            for trial in 0..LINE_SEARCH_HALVINGS {
+            for trial in 0..self.opts.line_search_halvings.max(1) {
                 for k in 0..self.trial.len() {
                     self.cand[k] = self.trial[k] + lambda * self.delta[k];
                 }
@@ -645,7 +622,7 @@ impl Stepper {
         let first = (0..rows).find(hot)?;
         let last = (0..rows).rev().find(hot)?;
         let range = first.saturating_sub(2)..(last + 3).min(rows);
-        (range.len() <= WINDOW_MAX_ROWS.min(rows / 4)).then_some(range)
+        (range.len() <= self.opts.window_max_rows.min(rows / 4)).then_some(range)
     }
 
     /// The merit at `cand` = trial + λ δ from the window rows of `r_cand`
@@ -701,9 +678,10 @@ impl Stepper {
             if let Some(from) = b.frozen_from() {
                 let l = self.disc.layout;
                 let empty_from = from.saturating_sub(EMPTY_ROWS_ACTIVE);
+                let empty = self.opts.empty_phi;
                 let filled = (l.idx(0, empty_from, PHI)..self.cand.len())
                     .step_by(NV)
-                    .any(|k| self.cand[k].abs() >= EMPTY_PHI);
+                    .any(|k| self.cand[k].abs() >= empty);
                 if filled {
                     b.unfreeze();
                     self.stats.unfrozen += 1;
@@ -729,14 +707,14 @@ impl Stepper {
     }
 
     /// The first row of cells whose factors can be kept: [`EMPTY_ROWS_ACTIVE`]
-    /// rows above the highest row with grains (|φ| ≥ [`EMPTY_PHI`] at the
+    /// rows above the highest row with grains (|φ| ≥ `solver.empty_phi` at the
     /// attempt's start or predictor); `None` if that is past the top.
     fn grain_free_rows(&self) -> Option<usize> {
         let l = self.disc.layout;
         let has_grains = |j: usize| {
             (0..l.nx).any(|i| {
                 let k = l.idx(i, j, PHI);
-                self.x[k].abs() >= EMPTY_PHI || self.pred[k].abs() >= EMPTY_PHI
+                self.x[k].abs() >= self.opts.empty_phi || self.pred[k].abs() >= self.opts.empty_phi
             })
         };
         let top = (0..l.ny).rev().find(|&j| has_grains(j));
@@ -744,9 +722,9 @@ impl Stepper {
         (from < l.ny).then_some(from)
     }
 
-    /// Prints Newton progress when `DILATANT_DEBUG_NEWTON=<t>` and t ≥ <t>.
+    /// Prints Newton progress when tracing Newton and t ≥ its start time.
     fn debug_newton(&self, it: usize, size: f64, lambda: f64) {
-        let Some(t0) = crate::debug::switches().newton_from else {
+        let Some(t0) = self.trace.newton_from else {
             return;
         };
         if self.t < t0 {
@@ -762,7 +740,7 @@ impl Stepper {
             }
         }
         let (i, j, var) = l.locate(at);
-        if crate::debug::switches().cells {
+        if self.trace.cells {
             for jj in j.saturating_sub(2)..(j + 3).min(l.ny) {
                 let b = l.idx(i, jj, 0);
                 let s: Vec<String> = (0..NV)
@@ -810,7 +788,7 @@ impl Stepper {
         let l = self.disc.layout;
         if let Some(k) = (PHI..self.trial.len())
             .step_by(NV)
-            .find(|&k| self.trial[k] < -PHI_UNDERSHOOT)
+            .find(|&k| self.trial[k] < -self.opts.phi_undershoot)
         {
             let (i, j, _) = l.locate(k);
             return Attempt::NewtonFailed(format!(
@@ -836,7 +814,7 @@ impl Stepper {
         }
         self.update_weights();
         let error = self.wrms(&self.delta);
-        if crate::debug::switches().error {
+        if self.trace.error {
             let (field, i, j, ratio) = self.worst_update(true);
             eprintln!(
                 "t {:.4} h {h:.3e} err {error:.3e} worst {field} ({i},{j}) ratio {ratio:.3e}",
@@ -855,10 +833,10 @@ impl Stepper {
     /// Rescue mode: where the particle pressure is small (a partly filled
     /// surface cell, contact onset), τ = μ P sign(D) is a regularised step
     /// function of the strain rate and Newton can fail at every step size.
-    /// After `RESCUE_AFTER_FAILURES` consecutive failures the threshold
-    /// below which ν^s is lagged (explicit, from the predictor) rises by
-    /// `RESCUE_FACTOR`; it drops back one level after
-    /// `RESCUE_HOLD_STEPS` accepted steps. The lag is a first-order
+    /// After `solver.rescue_after_failures` consecutive failures the
+    /// threshold below which ν^s is lagged (explicit, from the predictor)
+    /// rises by `solver.rescue_factor`; it drops back one level after
+    /// `solver.rescue_hold_steps` accepted steps. The lag is a first-order
     /// splitting of a stress bounded by μ P ≤ 10 Pa in the few cells
     /// concerned; the local error estimate still controls the step.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
@@ -892,7 +870,7 @@ impl Stepper {
                     self.dt = (h * growth).min(self.opts.dt_max);
                     if self.rescue_level > 0 {
                         self.rescue_age += 1;
-                        if self.rescue_age >= RESCUE_HOLD_STEPS {
+                        if self.rescue_age >= self.opts.rescue_hold_steps {
                             self.set_rescue(self.rescue_level - 1);
                         }
                     }
@@ -908,20 +886,20 @@ impl Stepper {
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
                 }
                 Attempt::NewtonFailed(reason) => {
-                    if crate::debug::switches().fail {
+                    if self.trace.fail {
                         eprintln!("REJECT t={:.4} h={h:.3e}: {reason}", self.t);
                     }
                     self.stats.rejected_newton += 1;
                     failures += 1;
-                    if failures % RESCUE_AFTER_FAILURES == 0 && self.rescue_level < RESCUE_MAX_LEVEL
-                    {
+                    let every = self.opts.rescue_after_failures;
+                    if failures % every == 0 && self.rescue_level < self.opts.rescue_max_level {
                         self.set_rescue(self.rescue_level + 1);
                         self.stats.rescues += 1;
                         // Retry the first step size that failed, with the lag in place.
-                        h /= NEWTON_FAILURE_FACTOR.powi(RESCUE_AFTER_FAILURES as i32 - 1);
+                        h /= self.opts.newton_failure_factor.powi(every as i32 - 1);
                         continue;
                     }
-                    h *= NEWTON_FAILURE_FACTOR;
+                    h *= self.opts.newton_failure_factor;
                     if h < self.opts.dt_min {
                         return Err(StepError::StepCollapse {
                             t: self.t,
@@ -932,6 +910,44 @@ impl Stepper {
                 }
             }
         }
+    }
+
+    /// The state at time `t` in the last accepted step, [t_n - h, t_n], by
+    /// the integrator's own interpolant: the quadratic through the last
+    /// three states (the BDF2 polynomial), or the line through the last
+    /// two after the first step of a stage. Exact at the step ends.
+    pub fn interpolate(&self, t: f64, out: &mut [f64]) {
+        let h1 = self.h_prev;
+        debug_assert!(
+            self.history == 1 || (t <= self.t && t >= self.t - h1 * (1.0 + 1e-9)),
+            "t = {t} outside the last step [{}, {}]",
+            self.t - h1,
+            self.t
+        );
+        let s = t - self.t;
+        match self.history {
+            1 => out.copy_from_slice(&self.x),
+            2 => {
+                let w = -s / h1;
+                for k in 0..out.len() {
+                    out[k] = (1.0 - w) * self.x[k] + w * self.prev[k];
+                }
+            }
+            _ => {
+                let (t1, t2) = (-h1, -h1 - self.h_prev2);
+                let l0 = (s - t1) * (s - t2) / (t1 * t2);
+                let l1 = s * (s - t2) / (t1 * (t1 - t2));
+                let l2 = s * (s - t1) / (t2 * (t2 - t1));
+                for k in 0..out.len() {
+                    out[k] = l0 * self.x[k] + l1 * self.prev[k] + l2 * self.prev2[k];
+                }
+            }
+        }
+    }
+
+    /// Size of the last accepted step \[s\] (0 before the first).
+    pub fn last_step(&self) -> f64 {
+        if self.history >= 2 { self.h_prev } else { 0.0 }
     }
 
     /// The state to checkpoint.
@@ -977,7 +993,7 @@ impl Stepper {
     fn set_rescue(&mut self, level: i32) {
         self.rescue_level = level;
         self.rescue_age = 0;
-        self.disc.ghost_pressure = self.base_ghost * RESCUE_FACTOR.powi(level);
+        self.disc.ghost_pressure = self.base_ghost * self.opts.rescue_factor.powi(level);
     }
 
     fn check_finite(&self) -> Result<(), StepError> {
@@ -996,7 +1012,7 @@ impl Stepper {
                 });
             }
             // φ may undershoot zero by round-off of the flux balance.
-            if var == PHI && !(-PHI_UNDERSHOOT..phi_rcp).contains(&v) {
+            if var == PHI && !(-self.opts.phi_undershoot..phi_rcp).contains(&v) {
                 return Err(StepError::OutOfRange {
                     field: "phi",
                     i,
@@ -1008,14 +1024,6 @@ impl Stepper {
             }
         }
         Ok(())
-    }
-
-    /// Residual of the current state for the last step's BDF (diagnostics).
-    pub fn residual_norm(&mut self) -> f64 {
-        let x = self.x.clone();
-        self.disc
-            .assemble(&x, &self.bdf, &mut self.ws, &mut self.r, &mut NoJacobian);
-        self.r.iter().map(|v| v * v).sum::<f64>().sqrt()
     }
 }
 
@@ -1088,9 +1096,4 @@ fn assemble_jacobian(
         (LinearSolver::Sparse(s), false) => disc.assemble(x, bdf, ws, r, s),
         (LinearSolver::Sparse(s), true) => disc.freeze_and_assemble(x, bdf, ws, r, s),
     }
-}
-
-/// Slots with a time derivative (all but the pressure).
-pub fn is_differential(var: usize) -> bool {
-    matches!(var, PHI | PHI_PL | P_SS | US | UF | VS | VF)
 }
