@@ -1,4 +1,4 @@
-//! The steady-flow references of MODEL.md §9 for both closure sets and both
+//! The steady-flow references of docs/MODEL.md §8 for both closure sets and both
 //! rheology presets over a range of slopes: the closed form (φ = φ_∞ at
 //! every depth) and the flow in the column (src/steady.rs: φ_pl clip and
 //! top wall), and where the clip binds. `cargo run --release --example steady_reference`.

@@ -73,7 +73,7 @@ impl From<CaseError> for CaseErrors {
     }
 }
 
-/// Which published closure set to use (MODEL.md §3).
+/// Which published closure set to use (docs/MODEL.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum ClosureSet {
@@ -100,7 +100,7 @@ pub enum RheologyPreset {
     Chevremont2019,
 }
 
-/// How the bed at the tilt is made (MODEL.md §6).
+/// How the bed at the tilt is made (docs/MODEL.md §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum BedInit {
@@ -188,7 +188,8 @@ impl RheologyCase {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DilatancyCase {
-    /// Dilatancy on after the tilt (off: φ_pl and p_ss frozen).
+    /// Dilatancy on after the tilt (off: the source of φ_pl is off, φ_pl
+    /// frozen; p_ss still relaxes).
     pub enabled: bool,
     pub k1: f64,
     pub k2: f64,

@@ -1,5 +1,5 @@
 //! What a run reports, computed once per output time from the solver's own
-//! state and operators, for any x-column of the grid (docs/MODEL.md §6,
+//! state and operators, for any x-column of the grid (docs/MODEL.md §7,
 //! docs/OUTPUTS.md).
 //!
 //! The bed surface is where φ, interpolated linearly between cell centres,
@@ -23,7 +23,7 @@ pub const SEDFOAM_SURFACE_PHI: f64 = 0.54;
 /// SedFoam's basal-pressure probe: this cell row (the 5th).
 pub const SEDFOAM_BASAL_CELL: usize = 4;
 
-/// Scales of MODEL.md §7: t* = t / time, v* = v / velocity, p* = p / pressure.
+/// Scales of docs/MODEL.md §7: t* = t / time, v* = v / velocity, p* = p / pressure.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scales {
     /// sqrt(d/|g|) \[s\].

@@ -10,6 +10,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::case::{Case, sanitise_name};
+use crate::fmt::number;
 use crate::output::{CHECKPOINT_FILE, RunDir, RunDirError, Summary};
 use crate::simulation::{Checkpoint, Observer, RunError, Simulation, Stage, Stop};
 use crate::solver::stepper::Trace;
@@ -75,6 +76,29 @@ pub fn default_dir(case: &Case, overrides: &[String]) -> PathBuf {
     Path::new("runs").join(sanitise_name(&dir))
 }
 
+/// The description of a variant (`variant of <name>: k=v, ...`, see
+/// [`Case::parse`]) with its `time.end` item set to `end`; any other
+/// description as it is.
+fn extended_description(description: &str, end: f64) -> String {
+    let Some((head, items)) = description
+        .strip_prefix("variant of ")
+        .and_then(|rest| rest.split_once(": "))
+    else {
+        return description.to_string();
+    };
+    let items: Vec<String> = items
+        .split(", ")
+        .map(|item| {
+            if item.starts_with("time.end=") {
+                format!("time.end={}", number(end))
+            } else {
+                item.to_string()
+            }
+        })
+        .collect();
+    format!("variant of {head}: {}", items.join(", "))
+}
+
 fn dir_error(e: RunDirError) -> RunError {
     match e {
         RunDirError::Io(..) => RunError::Io(e.to_string()),
@@ -128,6 +152,7 @@ pub fn resume(
     };
     if let Some(t) = end {
         case.time.end = t;
+        case.description = extended_description(&case.description, t);
         let problems = case.validate();
         if let Some((key, message)) = problems.into_iter().next() {
             return Err(RunError::BadInput(format!("--set: `{key}`: {message}")));

@@ -15,6 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use dilatant::case::Case;
 use dilatant::driver::{self, Monitor, Options};
+use dilatant::fmt::number;
 use dilatant::simulation::{RunError, Silent, Simulation, Stage, Stop};
 use dilatant::solver::stepper::Trace;
 
@@ -312,7 +313,7 @@ fn finish(report: Result<driver::Report, RunError>, progress: Progress, quiet: b
             let when = if s.steps == 0 && s.t_final == 0.0 {
                 "during the settling stage".to_string()
             } else {
-                format!("at t = {t} s after the tilt")
+                format!("at t = {} s after the tilt", number(t))
             };
             eprintln!(
                 "interrupted {when}; outputs so far are in {dir}\n  \

@@ -256,7 +256,7 @@ pub struct Summary {
     pub grain_volume_initial: f64,
     pub grain_volume_final: f64,
     pub grain_volume_relative_change: f64,
-    /// Closed form of MODEL.md §9 (uniform layer, φ = φ_∞, no top wall).
+    /// Closed form of docs/MODEL.md §8 (uniform layer, φ = φ_∞, no top wall).
     pub steady_u_surf: Option<f64>,
     pub steady_u_surf_star: Option<f64>,
     /// Steady flow in this column: with the top wall's Couette stress and

@@ -673,7 +673,8 @@ impl Simulation {
     }
 
     /// Refuses a checkpoint of another case or build. The cases may differ
-    /// in `time.end` only (a resume that extends the run).
+    /// in `time.end` (a resume that extends the run) and in the description
+    /// that names it.
     fn accepts(&self, cp: &Checkpoint) -> Result<(), RunError> {
         if cp.version != CHECKPOINT_VERSION {
             return Err(RunError::BadInput(format!(
@@ -685,6 +686,7 @@ impl Simulation {
         let same = Case::parse(&cp.case, "checkpoint", "checkpoint", &[])
             .map(|mut c| {
                 c.time.end = self.case.time.end;
+                c.description.clone_from(&self.case.description);
                 c.to_toml() == self.case.to_toml()
             })
             .unwrap_or(false);
@@ -699,7 +701,7 @@ impl Simulation {
         Ok(())
     }
 
-    /// Closed-form steady surface velocity of MODEL.md §9 [m/s].
+    /// Closed-form steady surface velocity of docs/MODEL.md §8 [m/s].
     pub fn steady_surface_velocity(&self) -> Option<SteadyState> {
         steady_state(
             &self.closures,

@@ -4,21 +4,21 @@
 //! above, P(y) = Δρ|g| cos θ ∫_y^h φ dy', the shear stress is P tan θ, and
 //! each depth is in the steady rheological state: μ(I_v) + μ_f(φ, I_v) =
 //! tan θ, p_ss = p_∞(φ, ‖D‖), ‖D‖ = I_v P / η_f, and φ_pl does not change:
-//! δ = 0, i.e. φ = φ_∞(I_v) (MODEL.md §9), *or* φ_pl sits on a bound of its
+//! δ = 0, i.e. φ = φ_∞(I_v) (docs/MODEL.md §8), *or* φ_pl sits on a bound of its
 //! clip with the source pushing against it. Then, with M = ∫φ dy and
 //! P_b = Δρ|g| cos θ M at the base, changing the variable from y to P
 //! (dP = -Δρ|g| cos θ φ dy):
 //!
 //!   u_surf = ∫_0^{P_b} I_v P / (η_f Δρ|g| cos θ φ) dP.
 //!
-//! [`steady_state`] is the closed form of MODEL.md §9 (φ = φ_∞ at every
+//! [`steady_state`] is the closed form of docs/MODEL.md §8 (φ = φ_∞ at every
 //! depth: u_surf = I_v Δρ|g| cos θ M² / (2 η_f φ)). [`steady_flow`]
 //! evaluates the integral with the clip: where φ_∞ would need φ_pl below
 //! 0.48 (or above 0.585) for the contact pressure to carry
 //! P - p_∞, φ_pl is pinned on the bound and φ solves
 //! p_c(φ, φ_pl,bound) + p_∞(φ, ‖D‖) = P instead (denser than φ_∞: the layer
 //! is thinner and slower). Without an active clip and without a top wall
-//! the two agree. The column of MODEL.md §5 has a no-slip top wall: the
+//! the two agree. The column of docs/MODEL.md §5 has a no-slip top wall: the
 //! clear fluid above the bed is then a Couette flow whose stress
 //! η_f u_surf/(h1 - h) retards every depth of the layer; small (3e-4 Pa at
 //! 28°), but near yield u_surf is so sensitive to the stress ratio that it
@@ -26,7 +26,7 @@
 
 use crate::closures::{Closures, Form};
 
-/// The uniform steady flow of MODEL.md §9.
+/// The uniform steady flow of docs/MODEL.md §8.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SteadyState {
     pub iv: f64,
@@ -73,7 +73,7 @@ pub struct SteadyFlow {
 /// The steady flow with the φ_pl clip, by Simpson's rule on `intervals`
 /// (even) intervals in P. With `column_height` h1, the clear fluid above the
 /// bed is a Couette flow between the bed surface and the no-slip top wall
-/// (MODEL.md §5): its stress τ_w = η_f u_surf/(h1 - h) retards the whole
+/// (docs/MODEL.md §5): its stress τ_w = η_f u_surf/(h1 - h) retards the whole
 /// layer, μ(I_v) + μ_f = tan θ - τ_w/P, solved by fixed-point iteration
 /// on u_surf. `None` below yield.
 pub fn steady_flow(
@@ -239,7 +239,7 @@ mod tests {
 
     #[test]
     fn steady_state_matches_the_published_closed_form() {
-        // MODEL.md §9: the closed form with SedFoam's closures gives
+        // docs/MODEL.md §8: the closed form with SedFoam's closures gives
         // v* ≈ 0.0118 at 25° with the present rheology.
         let c = Closures::montella2021();
         let s = steady_state(&c, 25.0, 9.81, 3.05e-3).unwrap();

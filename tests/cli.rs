@@ -183,3 +183,272 @@ fn check_reports_the_plastic_fraction() {
         "{stdout}"
     );
 }
+
+/// Every column of the CSV outputs is documented in docs/OUTPUTS.md.
+#[test]
+fn every_output_column_is_documented() {
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/OUTPUTS.md"))
+            .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, stderr) = dilatant(
+        &[
+            "run",
+            &case_path("fig2_phi0_0.562.toml"),
+            "--out",
+            "out",
+            "--quiet",
+            "--set",
+            "time.end=0.2",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{stderr}");
+    let out = dir.path().join("out");
+    for file in ["timeseries.csv", "profiles.csv"] {
+        for column in header(&out.join(file)) {
+            assert!(
+                doc.contains(&format!("| `{column}` |")),
+                "{file}: column `{column}` is not in docs/OUTPUTS.md"
+            );
+        }
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in summary.as_object().unwrap().keys() {
+        assert!(
+            doc.contains(&format!("`{key}`")),
+            "summary.json: `{key}` is not in docs/OUTPUTS.md"
+        );
+    }
+}
+
+/// Every shipped case runs when shortened; its profile times after the new
+/// end are dropped with one warning.
+#[test]
+fn every_shipped_case_runs_with_a_shorter_end() {
+    let cases = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases");
+    let mut ran = 0;
+    for entry in std::fs::read_dir(&cases).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let (code, _, stderr) = dilatant(
+            &[
+                "run",
+                &path.display().to_string(),
+                "--out",
+                "out",
+                "--set",
+                "time.end=100",
+            ],
+            dir.path(),
+        );
+        assert_eq!(code, 0, "{}: {stderr}", path.display());
+        let warnings = stderr.matches("warning: time.profiles").count();
+        assert!(warnings <= 1, "{}: {stderr}", path.display());
+        let summary = std::fs::read_to_string(dir.path().join("out/summary.json")).unwrap();
+        assert!(summary.contains("\"t_final\": 100.0"), "{summary}");
+        ran += 1;
+    }
+    assert!(ran >= 4, "only {ran} cases");
+}
+
+/// A finished run extended to a later end writes what a run straight to
+/// that end writes.
+#[test]
+fn an_extended_run_equals_a_straight_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let case = case_path("fig2_phi0_0.562.toml");
+    let base = [
+        "--quiet",
+        "--set",
+        "time.profiles=[1.0, 50.0, 100.0, 150.0]",
+    ];
+    let mut straight = vec!["run", &case, "--out", "straight", "--set", "time.end=200"];
+    straight.extend(base);
+    let (code, _, stderr) = dilatant(&straight, d);
+    assert_eq!(code, 0, "{stderr}");
+    let mut first = vec!["run", &case, "--out", "split", "--set", "time.end=100"];
+    first.extend(base);
+    let (code, _, stderr) = dilatant(&first, d);
+    assert_eq!(code, 0, "{stderr}");
+    let wall = |dir: &str| -> f64 {
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s["wall_seconds"].as_f64().unwrap()
+    };
+    let first_leg = wall("split");
+    // Resuming a finished run without a later end is refused.
+    let (code, _, stderr) = dilatant(&["run", "--resume", "split", "--quiet"], d);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("time.end=T"), "{stderr}");
+    // Other keys cannot change on a resume.
+    let (code, _, stderr) = dilatant(
+        &["run", "--resume", "split", "--set", "physics.slope_deg=28"],
+        d,
+    );
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("only time.end"), "{stderr}");
+    let (code, _, stderr) = dilatant(
+        &[
+            "run",
+            "--resume",
+            "split",
+            "--quiet",
+            "--set",
+            "time.end=200",
+        ],
+        d,
+    );
+    assert_eq!(code, 0, "{stderr}");
+    for file in ["timeseries.csv", "profiles.csv", "case.resolved.toml"] {
+        let a = std::fs::read(d.join("straight").join(file)).unwrap();
+        let b = std::fs::read(d.join("split").join(file)).unwrap();
+        assert!(a == b, "{file} of the extended run differs");
+    }
+    assert!(wall("split") > first_leg, "wall_seconds is not the total");
+}
+
+/// A `--set` variant writes to its own directory, and its description
+/// names the overrides instead of repeating the base case's text.
+#[test]
+fn variants_do_not_collide() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let case = case_path("fig2_phi0_0.592.toml");
+    let short = ["--quiet", "--set", "time.end=0.5"];
+    let mut plain = vec!["run", case.as_str()];
+    plain.extend(short);
+    let mut steep = plain.clone();
+    steep.extend(["--set", "physics.slope_deg=28"]);
+    for args in [&plain, &steep, &plain] {
+        let (code, _, stderr) = dilatant(args, d);
+        assert_eq!(code, 0, "{args:?}: {stderr}");
+    }
+    let runs: Vec<String> = std::fs::read_dir(d.join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(runs.len(), 2, "{runs:?}");
+    let variant = d.join("runs/fig2_phi0_0.592@end=0.5@slope_deg=28");
+    let resolved = std::fs::read_to_string(variant.join("case.resolved.toml")).unwrap();
+    assert!(
+        resolved.contains(
+            "description = \"variant of fig2_phi0_0.592: time.end=0.5, physics.slope_deg=28\""
+        ),
+        "{resolved}"
+    );
+    assert!(resolved.contains("slope_deg = 28.0"));
+}
+
+/// A case name cannot make a run write outside its runs directory.
+#[test]
+fn no_case_name_writes_outside_the_runs_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let work = dir.path().join("a/b/c");
+    std::fs::create_dir_all(&work).unwrap();
+    for name in [
+        "../../../x",
+        "..",
+        "a/b",
+        "a\\\\b",
+        "/tmp/dilatant-escape",
+        "",
+    ] {
+        std::fs::write(work.join("case.toml"), format!("name = \"{name}\"\n")).unwrap();
+        let (code, _, stderr) = dilatant(&["run", "case.toml", "--quiet"], &work);
+        assert_eq!(code, 2, "{name}: {stderr}");
+        assert!(stderr.contains("`name`"), "{name}: {stderr}");
+    }
+    // Nothing was written anywhere but the case file.
+    let mut written = Vec::new();
+    let mut stack = vec![dir.path().to_path_buf()];
+    while let Some(p) = stack.pop() {
+        for e in std::fs::read_dir(&p).unwrap() {
+            let path = e.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                written.push(path);
+            }
+        }
+    }
+    assert_eq!(written, [work.join("case.toml")]);
+    assert!(!Path::new("/tmp/dilatant-escape").exists());
+}
+
+/// A second run into a directory that a run is writing to is refused, even
+/// with --force.
+#[test]
+fn a_run_directory_is_locked_while_a_run_writes_to_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = case_path("fig2_phi0_0.562.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dilatant"))
+        .args([
+            "run",
+            &case,
+            "--out",
+            "out",
+            "--quiet",
+            "--set",
+            "time.end=100000",
+        ])
+        .current_dir(dir.path())
+        .spawn()
+        .unwrap();
+    let resolved = dir.path().join("out/case.resolved.toml");
+    for _ in 0..500 {
+        if resolved.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let (code, _, stderr) = dilatant(
+        &[
+            "run",
+            &case,
+            "--out",
+            "out",
+            "--quiet",
+            "--force",
+            "--set",
+            "time.end=1",
+        ],
+        dir.path(),
+    );
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("in use by another dilatant run"),
+        "{stderr}"
+    );
+}
+
+/// An error that an override causes in another key names the override.
+#[test]
+fn an_error_caused_by_an_override_names_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, stderr) = dilatant(
+        &[
+            "check",
+            &case_path("fig2_phi0_0.592.toml"),
+            "--set",
+            "mesh.height=0.3",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("`mesh.cells_y`") && stderr.contains("(with --set mesh.height=0.3)"),
+        "{stderr}"
+    );
+}

@@ -1,4 +1,4 @@
-//! Physics checks of MODEL.md §9 through the public driver.
+//! Physics checks of docs/MODEL.md §8–9 through the public driver.
 
 use dilatant::case::Case;
 use dilatant::closures::Closures;
@@ -341,9 +341,9 @@ fn empty_cells_stay_regular_after_a_loosely_settled_tilt() {
 /// Negative round-off content above a settling suspension must not gather
 /// at the top wall: counted with its sign in the weight it was buoyant,
 /// rose with the fluid counter-flow, and the 250-cell settling at
-/// tolerance 1e-3 stalled at t = 0.09 s on a cell stuck at φ = -1e-6
-/// (0.1.2). With its magnitude as weight it settles and meets the
-/// positive ghost content.
+/// tolerance 1e-3 stalled at t = 0.09 s on a cell stuck at φ = -1e-6.
+/// With its magnitude as weight it settles and meets the positive ghost
+/// content.
 #[test]
 fn negative_ghost_content_does_not_gather_at_the_top_wall() {
     let (_, out) = run(&[
@@ -364,12 +364,12 @@ fn negative_ghost_content_does_not_gather_at_the_top_wall() {
 /// Shear-induced pressure carried out of the bed surface into the ghost
 /// suspension above a dense bed must not drive a jet of ghost grains.
 /// With the dry-cell relaxation on 1 ms the advection out of the finer
-/// surface cells of a 500-cell mesh outran it, p_ss gathered at φ ~ 1e-5,
-/// pushed the ghost grains up at 0.36 m/s, and the step collapsed at
-/// t = 0.35 s after the tilt (0.1.4–0.1.7). With 0.1 ms the ghost
+/// surface cells of a 500-cell mesh outruns it, p_ss gathers at φ ~ 1e-5,
+/// pushes the ghost grains up at 0.36 m/s, and the step collapses at
+/// t = 0.35 s after the tilt. With 0.1 ms (`solver.dry_time`) the ghost
 /// grains settle (|u^s_y| ~ 3e-7 m/s at t = 1 s). (With the dry range at
-/// φ < 1e-3, 0.1.8, cells just above it could still be lifted, at up to
-/// 1.4e-3 m/s here: see the next test.)
+/// φ < 1e-3, cells just above it can still be lifted, at up to 1.4e-3 m/s
+/// here: see the next test.)
 #[test]
 fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
     let (sim, out) = run(&[
@@ -390,12 +390,13 @@ fn dense_start_on_a_fine_mesh_keeps_the_ghost_suspension_at_rest() {
 }
 
 /// Nor may it lift the dilute cells just above the bed surface. With the
-/// dry range at φ < 1e-3 (0.1.8) the surface cells of a 1000-cell mesh,
-/// at φ ~ 2e-3, kept the p_ss advected into them (K2 φ ‖D‖ relaxes it on
-/// minutes there), its gradient lifted them, and by t = 10 s a cloud at
-/// φ ≈ 1.2e-3, just above the dry range, reached 1.4 mm above the bed
-/// (1.3e-6 m of grains, rising at 2.4e-4 m/s); resolving it took 5566
-/// steps instead of ~160. With φ < 2e-3 dry the surface stays sharp.
+/// dry range at φ < 1e-3 the surface cells of a 1000-cell mesh, at
+/// φ ~ 2e-3, keep the p_ss advected into them (K2 φ ‖D‖ relaxes it on
+/// minutes there), its gradient lifts them, and by t = 10 s a cloud at
+/// φ ≈ 1.2e-3, just above the dry range, reaches 1.4 mm above the bed
+/// (1.3e-6 m of grains, rising at 2.4e-4 m/s); resolving it takes 5566
+/// steps instead of ~160. With φ < 2e-3 dry (`solver.dry_phi`) the
+/// surface stays sharp.
 #[test]
 fn dense_start_on_a_finer_mesh_grows_no_cloud_above_the_bed() {
     let (sim, out) = run(&[
@@ -481,5 +482,33 @@ fn kept_factors_against_none(closures: &str) {
             rel < 1e-3,
             "{closures}, {what}: {a:e} with kept factors, {b:e} without"
         );
+    }
+}
+
+/// A checkpoint that cannot be written (a full disk) stops the run with an
+/// I/O error, not a failed run or bad input.
+#[test]
+fn a_failed_write_stops_the_run_as_an_io_error() {
+    struct FullDisk;
+    impl dilatant::simulation::Observer for FullDisk {
+        fn checkpoint(
+            &mut self,
+            _: &dilatant::simulation::Checkpoint,
+        ) -> Result<(), dilatant::simulation::RunError> {
+            Err(dilatant::simulation::RunError::Io(
+                "No space left on device".into(),
+            ))
+        }
+    }
+    let sets = [
+        "time.end=5",
+        "time.checkpoint_interval=1",
+        "mesh.cells_y=125",
+    ];
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let sim = Simulation::new(Case::parse("", "test", "test", &sets).unwrap());
+    match sim.run(&mut FullDisk) {
+        Err(dilatant::simulation::RunError::Io(m)) => assert!(m.contains("No space")),
+        other => panic!("expected an I/O error, got {:?}", other.map(|o| o.stopped)),
     }
 }

@@ -82,7 +82,7 @@ fn sigterm_then_resume_is_bit_identical_to_an_uninterrupted_run() {
     // the previous checkpoint is still the one read.
     std::fs::write(
         d.join("split/.checkpoint.json.tmp999"),
-        b"{\"version\": \"0.1.0\", \"ca",
+        b"{\"version\": \"0.0.1\", \"ca",
     )
     .unwrap();
     let out = resume(d, "split");

@@ -1,4 +1,4 @@
-//! Uniform steady flow against the closed form of MODEL.md §9.
+//! Uniform steady flow against the closed form of docs/MODEL.md §8.
 //!
 //! The bed starts at rest with the closed-form steady packing φ_∞(I_v) as
 //! its φ0 (its plastic fraction found by the solver), is tilted, and runs
@@ -7,9 +7,9 @@
 //! stress ratio, so 1% in u_surf checks the stresses to ~0.1%.
 //!
 //! The reference is the steady flow of `dilatant::steady` in this column:
-//! the closed form of MODEL.md §9 (φ = φ_∞ at every depth) integrated with
+//! the closed form of docs/MODEL.md §8 (φ = φ_∞ at every depth) integrated with
 //! the two things the closed form leaves out: the Couette stress of the
-//! clear fluid between the bed and the no-slip top wall (MODEL.md §5),
+//! clear fluid between the bed and the no-slip top wall (docs/MODEL.md §5),
 //! η_f u_surf/(h1 - h) ≈ 0.002–0.03 Pa, which lowers u_surf by 0.25–1.5 %
 //! (it is what kept the Chèvremont flows 1–1.5 % below the closed form),
 //! and φ_pl pinned on its clip where that binds (Chèvremont rheology,
@@ -101,7 +101,7 @@ fn steady_flow_matches_the_closed_form_paper_closures() {
 }
 
 /// One test per remaining combination (they run in parallel and can be
-/// named one at a time). Measured on 0.1.4 (250 cells, against the column
+/// named one at a time). Measured (250 cells, against the column
 /// reference): sedfoam/present/28° +0.36 %, sedfoam/Chèvremont/25° +0.32 %,
 /// sedfoam/Chèvremont/28° +0.25 % (the clip binds on 45 % of the load;
 /// -2.66 % from the closed form), paper/present/28° +0.36 %,

@@ -65,7 +65,7 @@ mod tests {
     }
 
     #[test]
-    fn paper_viscous_part_is_smaller_by_phi() {
+    fn paper_viscous_part_is_larger_by_one_over_phi() {
         let c = Closures::montella2021();
         let m = c.material;
         let s = drag(Form::Sedfoam, &m, 1.0, 0.59, 0.0).value;

@@ -6,7 +6,7 @@
 //!
 //! The solid stress is τ^s = 2 ρs ν^s dev(D^s), which gives τ_xy = μ P in
 //! simple shear. The cap ν_max is not in the paper; it is in SedFoam and sets
-//! the creep rate of a dense bed below yield (MODEL.md §3), so it is kept as a
+//! the creep rate of a dense bed below yield (docs/MODEL.md §3.3), so it is kept as a
 //! parameter.
 
 use super::Material;

@@ -4,7 +4,7 @@
 //! the partial derivatives the Newton solver needs. No closure sees a grid, a
 //! loop or an allocation. Equation numbers (2.x) are the paper's; where the
 //! SedFoam implementation behind the published figures differs from the print,
-//! both forms exist (see `../shared/MODEL.md` §3) and [`Form`] selects one.
+//! both forms exist (see docs/MODEL.md §3) and [`Form`] selects one.
 //!
 //! Units are SI throughout: Pa, m, s, kg m^-3, m^2 s^-1.
 
