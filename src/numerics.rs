@@ -6,8 +6,8 @@
 //! here only decides how the equations are solved: the adaptive BDF2
 //! integrator, Newton's method, and the regularisations the discretisation
 //! adds where the model is degenerate (clear fluid, the bed surface).
-//! docs/NUMERICS.md derives and measures each of them (section in
-//! brackets). Every value is echoed in `case.resolved.toml`.
+//! docs/NUMERICS.md derives them and gives the measurements behind the
+//! choices (section in brackets). Every value is echoed in `case.resolved.toml`.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,7 +45,8 @@ pub struct Numerics {
     /// Newton stops when the weighted RMS update is below this fraction of
     /// the local-error tolerance.
     pub newton_fraction: f64,
-    /// Backtracking halvings of the line search per Newton update.
+    /// Trials of the line search per Newton update: the full step and its
+    /// halvings (10: down to λ = 1/512).
     pub line_search_halvings: usize,
     /// Widest window of cell rows a line-search trial assembles alone.
     pub window_max_rows: usize,
@@ -67,7 +68,7 @@ pub struct Numerics {
     /// factored at every iteration. Single columns only.
     pub reuse_clear_fluid: bool,
 
-    // Regularisations of the discretisation (§2, §6).
+    // Regularisations of the discretisation (§2, §4, §6).
     /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
     pub upwind_width: f64,
     /// Drag floor added to β_d, keeping the solid momentum regular in

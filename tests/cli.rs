@@ -29,8 +29,35 @@ fn case_path(name: &str) -> String {
         .to_string()
 }
 
+/// Starts a run of the loose case into `dir/out` that lasts long enough to
+/// be interrupted, and waits until it is under way (its resolved case is
+/// written first).
+fn start_long_run(dir: &Path) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_dilatant"))
+        .args([
+            "run",
+            &case_path("fig2_phi0_0.562.toml"),
+            "--out",
+            "out",
+            "--quiet",
+            "--set",
+            "time.end=100000",
+        ])
+        .current_dir(dir)
+        .spawn()
+        .unwrap();
+    let resolved = dir.join("out/case.resolved.toml");
+    for _ in 0..500 {
+        if resolved.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child
+}
+
 #[test]
-fn run_writes_every_output_with_the_documented_columns() {
+fn run_writes_every_output_and_every_column_is_documented() {
     let dir = tempfile::tempdir().unwrap();
     let case = case_path("fig2_phi0_0.562.toml");
     let (code, _, stderr) = dilatant(
@@ -88,6 +115,24 @@ fn run_writes_every_output_with_the_documented_columns() {
         assert!(summary[k].is_number(), "summary lacks {k}");
     }
     assert_eq!(summary["status"], "finished");
+    // Every column and summary key is documented in docs/OUTPUTS.md.
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/OUTPUTS.md"))
+            .unwrap();
+    for file in ["timeseries.csv", "profiles.csv"] {
+        for column in header(&out.join(file)) {
+            assert!(
+                doc.contains(&format!("| `{column}` |")),
+                "{file}: column `{column}` is not in docs/OUTPUTS.md"
+            );
+        }
+    }
+    for key in summary.as_object().unwrap().keys() {
+        assert!(
+            doc.contains(&format!("`{key}`")),
+            "summary.json: `{key}` is not in docs/OUTPUTS.md"
+        );
+    }
     // The resolved case is a valid case that reproduces the run's settings.
     let resolved = std::fs::read_to_string(out.join("case.resolved.toml")).unwrap();
     assert!(resolved.contains("closures = \"paper\""));
@@ -131,30 +176,9 @@ fn a_failing_run_names_field_cell_and_time_and_leaves_a_state_dump() {
 #[test]
 fn sigint_stops_the_run_and_writes_what_it_has() {
     let dir = tempfile::tempdir().unwrap();
-    let case = case_path("fig2_phi0_0.562.toml");
     // A long run, so that it is still going when interrupted (the 600 s
     // case itself can finish within the wait on a fast machine).
-    let mut child = Command::new(env!("CARGO_BIN_EXE_dilatant"))
-        .args([
-            "run",
-            &case,
-            "--out",
-            "out",
-            "--quiet",
-            "--set",
-            "time.end=100000",
-        ])
-        .current_dir(dir.path())
-        .spawn()
-        .unwrap();
-    // Wait until the run is under way (the resolved case is written first).
-    let resolved = dir.path().join("out/case.resolved.toml");
-    for _ in 0..200 {
-        if resolved.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let mut child = start_long_run(dir.path());
     std::thread::sleep(std::time::Duration::from_millis(1500));
     Command::new("kill")
         .args(["-INT", &child.id().to_string()])
@@ -182,45 +206,6 @@ fn check_reports_the_plastic_fraction() {
         stdout.contains("ok") && stdout.contains("φ_pl,0 = 0.57"),
         "{stdout}"
     );
-}
-
-/// Every column of the CSV outputs is documented in docs/OUTPUTS.md.
-#[test]
-fn every_output_column_is_documented() {
-    let doc =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/OUTPUTS.md"))
-            .unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (code, _, stderr) = dilatant(
-        &[
-            "run",
-            &case_path("fig2_phi0_0.562.toml"),
-            "--out",
-            "out",
-            "--quiet",
-            "--set",
-            "time.end=0.2",
-        ],
-        dir.path(),
-    );
-    assert_eq!(code, 0, "{stderr}");
-    let out = dir.path().join("out");
-    for file in ["timeseries.csv", "profiles.csv"] {
-        for column in header(&out.join(file)) {
-            assert!(
-                doc.contains(&format!("| `{column}` |")),
-                "{file}: column `{column}` is not in docs/OUTPUTS.md"
-            );
-        }
-    }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    for key in summary.as_object().unwrap().keys() {
-        assert!(
-            doc.contains(&format!("`{key}`")),
-            "summary.json: `{key}` is not in docs/OUTPUTS.md"
-        );
-    }
 }
 
 /// Every shipped case runs when shortened; its profile times after the new
@@ -389,26 +374,7 @@ fn no_case_name_writes_outside_the_runs_directory() {
 fn a_run_directory_is_locked_while_a_run_writes_to_it() {
     let dir = tempfile::tempdir().unwrap();
     let case = case_path("fig2_phi0_0.562.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_dilatant"))
-        .args([
-            "run",
-            &case,
-            "--out",
-            "out",
-            "--quiet",
-            "--set",
-            "time.end=100000",
-        ])
-        .current_dir(dir.path())
-        .spawn()
-        .unwrap();
-    let resolved = dir.path().join("out/case.resolved.toml");
-    for _ in 0..500 {
-        if resolved.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let mut child = start_long_run(dir.path());
     let (code, _, stderr) = dilatant(
         &[
             "run",

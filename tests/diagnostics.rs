@@ -2,18 +2,10 @@
 //! surface velocity that is the bed's, depth averages the surface cell
 //! cannot dominate (docs/MODEL.md §7, docs/OUTPUTS.md).
 
-use dilatant::case::Case;
+mod common;
+use common::run;
 use dilatant::diagnostics::Sample;
-use dilatant::simulation::{Outcome, Silent, Simulation};
-
-fn run(sets: &[&str]) -> (Simulation, Outcome) {
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let case = Case::parse("", "test", "test", &sets).expect("valid case");
-    let sim = Simulation::new(case);
-    let out = sim.run(&mut Silent).expect("runs");
-    assert!(out.stopped.is_none(), "stopped: {:?}", out.stopped);
-    (sim, out)
-}
+use dilatant::simulation::Outcome;
 
 /// The largest u^s_x among the cells of the final profile with φ at least
 /// half the column's largest φ (the bed).

@@ -167,17 +167,16 @@ fn gravity(theta_deg: f64) -> [f64; 2] {
     [9.81 * t.sin(), -9.81 * t.cos()]
 }
 
+/// The discretisation of `grid` tilted to 25° with dilatancy on.
+fn tilted(grid: Grid, c: Closures) -> Discretisation {
+    Discretisation::new(grid, c, gravity(25.0), true, &Numerics::default())
+}
+
 #[test]
 fn column_jacobian_matches_finite_differences() {
     for paper in [false, true] {
         let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
-        let d = Discretisation::new(
-            grid,
-            closures(paper),
-            gravity(25.0),
-            true,
-            &Numerics::default(),
-        );
+        let d = tilted(grid, closures(paper));
         check(
             &d,
             if paper {
@@ -192,13 +191,7 @@ fn column_jacobian_matches_finite_differences() {
 #[test]
 fn stretched_column_jacobian_matches_finite_differences() {
     let grid = Grid::column(10, 1.0e-3, 3.0, 3e-4);
-    let d = Discretisation::new(
-        grid,
-        closures(false),
-        gravity(25.0),
-        true,
-        &Numerics::default(),
-    );
+    let d = tilted(grid, closures(false));
     check(&d, "stretched column");
 }
 
@@ -209,13 +202,7 @@ fn two_d_jacobian_matches_finite_differences() {
             x: Axis::uniform(3, 6e-4, periodic),
             y: Axis::uniform(6, 6e-4, false),
         };
-        let d = Discretisation::new(
-            grid,
-            closures(false),
-            gravity(25.0),
-            true,
-            &Numerics::default(),
-        );
+        let d = tilted(grid, closures(false));
         check(
             &d,
             if periodic {
@@ -241,13 +228,7 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
     ];
     for grid in grids {
         let ny = grid.ny();
-        let d = Discretisation::new(
-            grid,
-            closures(false),
-            gravity(25.0),
-            true,
-            &Numerics::default(),
-        );
+        let d = tilted(grid, closures(false));
         let x = state(&d);
         let bdf = Bdf {
             c0: 150.0,
@@ -304,7 +285,7 @@ fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
         let grid = Grid::column(12, 1.2e-3, 1.0, 3e-4);
         let c = closures(paper);
         assert_eq!(c.clear_fluid_is_linear(), !paper);
-        let d = Discretisation::new(grid, c, gravity(25.0), true, &Numerics::default());
+        let d = tilted(grid, c);
         let (l, n) = (d.layout, d.len());
         let mut x = state(&d);
         // Clear fluid from row 9 up (the bed of `state` ends at row 8).

@@ -1,10 +1,12 @@
 //! Physics checks of docs/MODEL.md §8–9 through the public driver.
 
+mod common;
+use common::run;
 use dilatant::case::Case;
 use dilatant::closures::Closures;
 use dilatant::mesh::Grid;
 use dilatant::numerics::Numerics;
-use dilatant::simulation::{Outcome, Silent, Simulation};
+use dilatant::simulation::{Outcome, Simulation};
 use dilatant::solver::discretisation::Discretisation;
 use dilatant::solver::layout::{Layout, P_SS, PHI, PHI_PL, UF, US, VS};
 use dilatant::solver::stepper::Stepper;
@@ -16,15 +18,6 @@ fn raw(sim: &Simulation, out: &Outcome, var: usize) -> Vec<f64> {
     (0..l.ny)
         .map(|j| out.final_state[l.idx(0, j, var)])
         .collect()
-}
-
-fn run(sets: &[&str]) -> (Simulation, Outcome) {
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let case = Case::parse("", "test", "test", &sets).expect("valid case");
-    let sim = Simulation::new(case);
-    let out = sim.run(&mut Silent).expect("runs");
-    assert!(out.stopped.is_none(), "stopped: {:?}", out.stopped);
-    (sim, out)
 }
 
 #[test]

@@ -95,7 +95,7 @@ mod tests {
 
     #[test]
     fn matches_sedfoam_bottom_of_dense_deposit() {
-        // SEDFOAM.md §1.6: φ = 0.5936, φ_pl = 0.575 gives p_c = 42.2 Pa.
+        // SedFoam's dense deposit: φ = 0.5936, φ_pl = 0.575 gives p_c = 42.2 Pa.
         let pc = PC.eval(0.5936, 0.575);
         assert!((pc.value - 42.2).abs() < 0.2, "{}", pc.value);
         assert!((pc.d_phi - 1.35e4).abs() < 0.05e4, "{}", pc.d_phi);

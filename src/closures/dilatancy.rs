@@ -5,7 +5,7 @@
 //! ∂φ_pl/∂t + u^s·∇φ_pl = -φ_pl δ ‖D^s‖                eq. (2.21)
 //! with φ_pl kept in [φ_pl,min, φ_pl,max] = [0.48, 0.585] (SedFoam clips it
 //! after each step). I_v in φ_∞ uses the total particle pressure, floored at
-//! `phi_inf_p_floor` (1e-6 Pa in SedFoam V3, 0.5 Pa in V1; SEDFOAM.md §1.12).
+//! `phi_inf_p_floor` (1e-6 Pa in SedFoam's later versions, 0.5 Pa in its first).
 //!
 //! The clip is imposed inside the equation, not after the step: a source
 //! that drives φ_pl out of its range is multiplied by the gate

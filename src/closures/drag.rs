@@ -58,7 +58,7 @@ mod tests {
 
     #[test]
     fn sedfoam_value_at_dense_bed() {
-        // SEDFOAM.md §1.4: at φ = 0.59, φβK ≈ 4.8e8 kg m^-3 s^-1.
+        // SedFoam's drag: at φ = 0.59, φβK ≈ 4.8e8 kg m^-3 s^-1.
         let c = Closures::montella2021();
         let b = c.drag(0.59, 0.0).value;
         assert!((b / 4.8e8 - 1.0).abs() < 0.02, "{b:e}");

@@ -89,7 +89,7 @@ mod tests {
 
     #[test]
     fn sedfoam_bracket_at_059() {
-        // SEDFOAM.md §1.5: at φ = 0.59 the bracket is 31.5.
+        // SedFoam's Boyer viscosity: at φ = 0.59 the bracket is 31.5.
         let c = Closures::montella2021();
         let v = c.fluid_viscosity(0.59, 0.0, 1.0).value / c.material.eta_f();
         assert!((v - 31.5).abs() < 0.1, "{v}");

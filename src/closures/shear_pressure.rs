@@ -70,7 +70,7 @@ mod tests {
 
     #[test]
     fn sedfoam_example() {
-        // SEDFOAM.md §1.7: φ = 0.59, ‖D‖ = 0.1 s^-1 gives p_∞ = 3.7 Pa.
+        // SedFoam's form: φ = 0.59, ‖D‖ = 0.1 s^-1 gives p_∞ = 3.7 Pa.
         let c = Closures::montella2021();
         let v = c.p_inf(0.59, 0.1).value;
         assert!((v - 3.7).abs() < 0.05, "{v}");

@@ -1,7 +1,7 @@
 //! Linear solvers for the Newton systems.
 //!
 //! The physics is assembled once, on the 2-D staggered grid; only the linear
-//! solver is specialised. A single periodic column gives a block-tridiagonal
+//! solver is specialised. A single periodic column gives a block-banded
 //! Jacobian (blocks of the unknowns of one row of cells) solved in O(n) by
 //! [`BlockBanded`]; any other grid goes to a general sparse LU
 //! ([`SparseLu`], faer). Both equilibrate rows and columns first: the

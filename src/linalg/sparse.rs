@@ -1,7 +1,7 @@
 //! General sparse LU (faer) for grids that are not a single column.
 //!
 //! The Jacobian is collected as triplets, equilibrated by rows and columns,
-//! and factored with faer's supernodal LU with partial pivoting.
+//! and factored with faer's sparse LU with partial pivoting.
 
 use super::LinearError;
 use crate::solver::lin::Sink;

@@ -349,12 +349,13 @@ impl Discretisation {
 
     /// Records, at the reference state `x_ref` (the step's predictor), the
     /// frictional viscosity of every location where the particle pressure sits
-    /// at its floor, P ≤ 10 P_min: the suspension before contacts form and
+    /// near its floor, P ≤ `solver.ghost_pressure_factor` × P_min (10 P_min):
+    /// the suspension before contacts form and
     /// the clear fluid above the bed. There ν^s = μ P_min / ‖D‖ (capped) is
     /// a stiff function of ‖D‖ that carries no stress worth resolving, and its
     /// tangent makes Newton wander. Assemblies until the next call use these
     /// values as constants. Everywhere else, in the whole bed, ν^s is fully
-    /// implicit with its exact Jacobian (docs/NUMERICS.md §4).
+    /// implicit with its exact Jacobian (docs/NUMERICS.md §3 item 3, §6 item 2).
     pub fn freeze_viscosity(&self, x_ref: &[f64], ws: &mut Workspace) {
         ws.recording = true;
         self.prepare(x_ref, ws, 0..self.grid.ny());

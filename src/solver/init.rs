@@ -23,7 +23,7 @@ pub struct Suspension {
 }
 
 impl Suspension {
-    /// SedFoam's tutorial profile (SEDFOAM.md §3.3).
+    /// SedFoam's tutorial profile (its 1DWetAvalanche case).
     pub const MONTELLA2021: Suspension = Suspension {
         phi: 0.552,
         height: 0.005522,
@@ -357,7 +357,7 @@ mod tests {
             let m: f64 = (0..250).map(|j| phi[j] * grid.y.width(j)).sum();
             assert!((m - 3.05e-3).abs() < 1e-17);
         }
-        // SEDFOAM.md §5.3: bottom φ 0.5936 for φ_pl,0 = 0.575.
+        // SedFoam's tutorial deposit: bottom φ 0.5936 for φ_pl,0 = 0.575.
         let phi = static_bed(&grid, &c, 0.575, 3.05e-3, 9.81);
         assert!((phi[0] - 0.5936).abs() < 2e-4, "bottom {}", phi[0]);
     }
