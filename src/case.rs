@@ -580,40 +580,43 @@ impl Case {
         };
         // Keys already reported: checks that depend on them are skipped.
         let p = &self.physics;
-        check(real("physics.gravity", p.gravity, 0.1, 100.0), &[]);
+        check(real("physics.gravity", p.gravity, 1.0, 30.0), &[]);
         check(
             real("physics.slope_deg", p.slope_deg, 0.0, MAX_SLOPE_DEG),
             &[],
         );
-        check(real("physics.rho_f", p.rho_f, 100.0, 1e4), &[]);
-        let rho_f_ok = real("", p.rho_f, 100.0, 1e4).is_ok();
-        check(real("physics.rho_s", p.rho_s, 100.0, 3e4), &[]);
-        if rho_f_ok && real("", p.rho_s, 100.0, 3e4).is_ok() && p.rho_s <= p.rho_f {
+        check(real("physics.rho_f", p.rho_f, 500.0, 3000.0), &[]);
+        let rho_f_ok = real("", p.rho_f, 500.0, 3000.0).is_ok();
+        check(real("physics.rho_s", p.rho_s, 500.0, 2e4), &[]);
+        if rho_f_ok && real("", p.rho_s, 500.0, 2e4).is_ok() && p.rho_s <= 1.05 * p.rho_f {
             check(
                 Err((
                     "physics.rho_s".into(),
                     format!(
-                        "{} must exceed physics.rho_f = {} (grains must sink)",
-                        p.rho_s, p.rho_f
+                        "{} must exceed 1.05 × physics.rho_f = {} (grains must sink)",
+                        p.rho_s,
+                        1.05 * p.rho_f
                     ),
                 )),
                 &["physics.rho_f"],
             );
         }
-        check(real("physics.nu_f", p.nu_f, 1e-8, 1e-1), &[]);
-        check(real("physics.d", p.d, 1e-7, 1e-2), &[]);
+        check(real("physics.nu_f", p.nu_f, 1e-6, 1e-3), &[]);
+        check(real("physics.d", p.d, 2e-5, 2e-3), &[]);
         check(
             real(
                 "physics.permeability_factor",
                 p.permeability_factor,
-                0.01,
-                100.0,
+                0.1,
+                10.0,
             ),
             &[],
         );
-        check(real("physics.nu_max", p.nu_max, 1e-4, 1e4), &[]);
-        check(real("physics.lambda_r", p.lambda_r, 1e-12, 1e-2), &[]);
-        check(real("physics.p_min", p.p_min, 1e-12, 1e-2), &[]);
+        // Above 10 m²/s the capped frictional viscosity makes the first steps
+        // after the tilt fail in some cases (docs/NUMERICS.md §9).
+        check(real("physics.nu_max", p.nu_max, 0.01, 10.0), &[]);
+        check(real("physics.lambda_r", p.lambda_r, 1e-9, 1e-3), &[]);
+        check(real("physics.p_min", p.p_min, 1e-9, 1e-3), &[]);
         let c = &self.contact;
         check(real("contact.phi_rcp", c.phi_rcp, 0.5, 0.74), &[]);
         let rcp_ok = real("", c.phi_rcp, 0.5, 0.74).is_ok();
@@ -624,20 +627,39 @@ impl Case {
         } else {
             ContactCase::default().phi_rcp
         };
-        check(real("contact.e_modulus", c.e_modulus, 1e-6, 1e6), &[]);
+        check(real("contact.e_modulus", c.e_modulus, 0.01, 10.0), &[]);
         let r = self.rheology.resolve();
-        check(real("rheology.mu_s", r.mu_s, 0.0, 2.0), &[]);
-        check(real("rheology.delta_mu", r.delta_mu, 0.0, 2.0), &[]);
-        check(real("rheology.i0", r.i0, 1e-8, 10.0), &[]);
+        check(real("rheology.mu_s", r.mu_s, 0.1, 1.0), &[]);
+        check(real("rheology.delta_mu", r.delta_mu, 0.0, 1.0), &[]);
+        check(real("rheology.i0", r.i0, 1e-4, 1.0), &[]);
         check(
-            open_range("rheology.phi_c", r.phi_c, 0.3, rcp),
+            open_range("rheology.phi_c", r.phi_c, 0.5, rcp),
             &["contact.phi_rcp"],
         );
         let dl = &self.dilatancy;
-        check(real("dilatancy.k1", dl.k1, 0.0, 1e3), &[]);
-        check(real("dilatancy.k2", dl.k2, 0.0, 1e3), &[]);
+        check(real("dilatancy.k1", dl.k1, 0.0, 10.0), &[]);
+        check(real("dilatancy.k2", dl.k2, 0.0, 100.0), &[]);
+        // The printed p_∞ (2.15) is steep below φc: with it, a dense bed's
+        // shear-induced pressure runs away when it relaxes faster than this
+        // (docs/NUMERICS.md §6 item 7).
+        if self.closures == ClosureSet::Paper && dl.k2.is_finite() && dl.k2 > PAPER_K2_MAX {
+            check(
+                Err((
+                    "dilatancy.k2".into(),
+                    format!(
+                        "{} is out of range with closures = \"paper\": valid numbers in [0, \
+                         {PAPER_K2_MAX}] (with the printed p_∞ (2.15) a dense bed's \
+                         shear-induced pressure runs away when it relaxes faster; \
+                         measured: K2 = 30 fails within a minute); use a smaller K2 or \
+                         closures = \"sedfoam\", valid up to 100",
+                        number(dl.k2)
+                    ),
+                )),
+                &["closures"],
+            );
+        }
         if let Some(clip) = dl.delta_clip {
-            check(real("dilatancy.delta_clip", clip, 1e-3, 1.0), &[]);
+            check(real("dilatancy.delta_clip", clip, 0.01, 1.0), &[]);
         }
         check(
             open_range("dilatancy.phi_pl_min", dl.phi_pl_min, 0.3, rcp),
@@ -751,7 +773,7 @@ impl Case {
                 );
             }
         }
-        if volume_ok && real("", p.d, 1e-7, 1e-2).is_ok() && p.d > bed {
+        if volume_ok && real("", p.d, 2e-5, 2e-3).is_ok() && p.d > bed {
             check(
                 Err((
                     "physics.d".into(),
@@ -858,6 +880,9 @@ struct Problem {
     message: String,
     depends: Vec<String>,
 }
+
+/// Largest K2 accepted with the printed closures (docs/NUMERICS.md §6 item 7).
+pub const PAPER_K2_MAX: f64 = 10.0;
 
 /// Steepest slope accepted \[degrees\].
 pub const MAX_SLOPE_DEG: f64 = 40.0;

@@ -5,7 +5,11 @@
 //! The bed surface is where φ, interpolated linearly between cell centres,
 //! falls to half of the column's largest φ (searching from the top): it
 //! exists for any bed, dense or dilated, and moves continuously. The
-//! paper's definition (the highest cell with φ > φ_top = 0.55) and SedFoam's
+//! surface velocity is the bed's at that height: that of the bed's top cell
+//! (the highest with φ at least half the largest), the bed's velocity
+//! profile being flat above the centre of that cell, as at a stress-free
+//! surface; a partly filled cell above it may creep faster, but it is not
+//! the bed. The paper's definition (the highest cell with φ > φ_top = 0.55) and SedFoam's
 //! script's (the lowest cell with φ < 0.54) are reported beside it; they
 //! find no cell when a bed dilates below their threshold, and are then
 //! empty. The strain rate and particle pressure are those of
@@ -43,7 +47,9 @@ pub struct Sample {
     pub t_star: f64,
     /// Bed surface: φ falls to half the column's largest φ \[m\].
     pub h_bed: Option<f64>,
-    /// u^s_x at `h_bed` \[m/s\].
+    /// u^s_x of the bed at `h_bed`: of its top cell (the highest with φ at
+    /// least half the column's largest), whose centre is within a cell
+    /// below h_bed \[m/s\].
     pub u_surf: Option<f64>,
     pub u_surf_star: Option<f64>,
     /// Mean φ over [0, h_bed].
@@ -259,8 +265,10 @@ impl Diagnostics {
         let surface = surface(y, &phi);
         let (h_bed, u_surf, phi_mean, iv_mean) = match surface {
             Some(sf) => {
-                let above = (sf.below + 1).min(ny - 1);
-                let u = (1.0 - sf.weight) * us(sf.below) + sf.weight * us(above);
+                // The bed's velocity profile between cell centres, flat above
+                // the centre of its top cell (a stress-free surface): at
+                // h_bed, which is at or above that centre, the top cell's.
+                let u = us(sf.below);
                 let grains = integral_below(y, |j| phi[j], sf.h);
                 let load = integral_below(y, |j| s.fields.p[cell(j)], sf.h);
                 let shear = integral_below(y, |j| s.fields.strain[cell(j)], sf.h);

@@ -17,6 +17,7 @@ pub mod linalg;
 pub mod mesh;
 pub mod numerics;
 pub mod output;
+pub mod sampling;
 pub mod simulation;
 pub mod solver;
 pub mod steady;

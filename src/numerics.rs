@@ -78,13 +78,17 @@ pub struct Numerics {
     pub dry_phi: f64,
     /// Relaxation time of p_ss in dry cells \[s\].
     pub dry_time: f64,
+    /// Scale of the dilute tail of the p_ss relaxation (0: off).
+    pub dilute_phi: f64,
     /// Particle pressure, in units of P_min, at or below which the
     /// frictional viscosity is lagged at the step's predictor.
     pub ghost_pressure_factor: f64,
     /// |φ| below which a row of cells counts as grain-free (kept rows).
     pub empty_phi: f64,
     /// Largest negative φ accepted in an empty cell (round-off of the
-    /// smoothed upwind fluxes); below it an attempt fails.
+    /// smoothed upwind fluxes), at least ten times the φ error the
+    /// tolerance accepts ([`Numerics::phi_floor`]); below it an attempt
+    /// fails.
     pub phi_undershoot: f64,
 }
 
@@ -110,14 +114,27 @@ impl Default for Numerics {
             rescue_max_level: 3,
             rescue_hold_steps: 50,
             reuse_clear_fluid: true,
-            upwind_width: 1e-9,
+            upwind_width: 1e-12,
             beta_floor: 1.0,
             dry_phi: 2e-3,
             dry_time: 1e-4,
+            dilute_phi: 5e-3,
             ghost_pressure_factor: 10.0,
             empty_phi: 1e-10,
             phi_undershoot: 1e-6,
         }
+    }
+}
+
+impl Numerics {
+    /// The lowest φ an accepted state may hold: -max(`phi_undershoot`,
+    /// 10 `tolerance` `phi_scale`). An undershoot within the local error the
+    /// tolerance accepts is error, not a failure (the settling stage runs at
+    /// tolerance 1e-3, whose φ error 1e-6 is the default undershoot).
+    pub fn phi_floor(&self) -> f64 {
+        -self
+            .phi_undershoot
+            .max(10.0 * self.tolerance * self.phi_scale)
     }
 }
 
@@ -232,6 +249,7 @@ impl Numerics {
         check(real(&key("beta_floor"), self.beta_floor, 1e-6, 1e6));
         check(real(&key("dry_phi"), self.dry_phi, 0.0, 0.1));
         check(real(&key("dry_time"), self.dry_time, 1e-9, 1.0));
+        check(real(&key("dilute_phi"), self.dilute_phi, 0.0, 0.05));
         check(real(
             &key("ghost_pressure_factor"),
             self.ghost_pressure_factor,

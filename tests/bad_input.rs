@@ -112,7 +112,7 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         "negative viscosity",
         "[physics]\nnu_f = -1e-4\n",
         &[],
-        &["physics.nu_f", "valid numbers in [1e-8, 0.1]"],
+        &["physics.nu_f", "valid numbers in [1e-6, 0.001]"],
     ),
     (
         "negative nu_max",
@@ -181,6 +181,18 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         "[physics]\nnu_f = 1e300\n",
         &[],
         &["physics.nu_f", "1e300", "valid"],
+    ),
+    (
+        "printed closures with a fast shear pressure",
+        "closures = \"paper\"\n[dilatancy]\nk2 = 30\n",
+        &[],
+        &["dilatancy.k2", "closures = \"paper\"", "[0, 10]", "sedfoam"],
+    ),
+    (
+        "stiff viscosity cap",
+        "[physics]\nnu_max = 50\n",
+        &[],
+        &["physics.nu_max", "[0.01, 10]"],
     ),
     (
         "name with a parent directory",

@@ -78,7 +78,8 @@ pub struct Closures {
     pub drag: Form,
     /// Fluid shear stress: Boyer et al. as coded in SedFoam, or eq. (2.7).
     pub fluid_stress: Form,
-    /// Steady shear-induced pressure: SedFoam's φ_mG form, or eq. (2.15).
+    /// Steady shear-induced pressure: SedFoam's φ_mG form, or eq. (2.15)
+    /// regularised above φc - 0.01 ([`shear_pressure`]).
     pub shear_pressure: Form,
     /// Strain-rate norm used in μ(I_v), ν^s, p_∞ and the dilatancy sources.
     pub strain_rate: StrainRate,
@@ -187,11 +188,11 @@ impl Closures {
 
     /// Steady shear-induced pressure p_∞(φ, ‖D‖).
     pub fn p_inf(&self, phi: f64, strain: f64) -> shear_pressure::PInf {
-        let phi_ref = match self.shear_pressure {
-            Form::Sedfoam => self.phi_mg,
-            Form::Paper => self.rheology.phi_c,
-        };
-        shear_pressure::p_inf(self.material.eta_f(), phi_ref, phi, strain)
+        let eta = self.material.eta_f();
+        match self.shear_pressure {
+            Form::Sedfoam => shear_pressure::p_inf_sedfoam(eta, self.phi_mg, phi, strain),
+            Form::Paper => shear_pressure::p_inf_paper(eta, self.rheology.phi_c, phi, strain),
+        }
     }
 
     /// Relaxation source of p_ss, eq. (2.23): K2 φ ‖D‖ (p_∞ - p_ss).

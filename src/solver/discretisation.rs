@@ -66,6 +66,8 @@ pub struct Discretisation {
     /// Relaxation time of p_ss in dry cells \[s\] (`solver.dry_time`); it
     /// must beat the advection of p_ss out of the surface cell, |u^s_y|/Δy.
     pub dry_time: f64,
+    /// Scale of the dilute tail of the p_ss relaxation (0: off).
+    pub dilute_phi: f64,
     /// The cell whose mixture equation is replaced by p = 0.
     pub p_ref_cell: (usize, usize),
     /// Particle pressure at or below which the frictional viscosity is
@@ -201,6 +203,7 @@ impl Discretisation {
             beta_floor: numerics.beta_floor,
             dry_phi: numerics.dry_phi,
             dry_time: numerics.dry_time,
+            dilute_phi: numerics.dilute_phi,
             values_only: std::cell::Cell::new(false),
             flat_x: grid.is_column(),
             grid,
@@ -1020,6 +1023,17 @@ impl Discretisation {
                     sink.add(k, k as u32, gap * gap / dry_time);
                     let dphi = -2.0 * p_ss.v * gap / (dry_phi * dry_time);
                     sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
+                }
+                if self.dilute_phi > 0.0 {
+                    let (s_phi, dry_time) = (self.dilute_phi, self.dry_time);
+                    let w = (-phi.v.max(0.0) / s_phi).exp();
+                    let k = self.layout.idx(i, j, P_SS);
+                    r[k] += p_ss.v * w / dry_time;
+                    sink.add(k, k as u32, w / dry_time);
+                    if phi.v > 0.0 {
+                        let dphi = -p_ss.v * w / (s_phi * dry_time);
+                        sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
+                    }
                 }
                 if cell == self.p_ref_cell {
                     let k = self.layout.idx(i, j, P);

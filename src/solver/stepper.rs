@@ -163,6 +163,9 @@ pub struct StepperState {
     pub rescue_level: i32,
     pub rescue_age: usize,
     pub stats: Stats,
+    /// Accepted steps since the stage began.
+    #[serde(default)]
+    pub stage_steps: usize,
 }
 
 /// Integrates one stage of the model in time.
@@ -183,6 +186,10 @@ pub struct Stepper {
     h_prev2: f64,
     /// Number of valid states in (x, prev, prev2).
     history: usize,
+    /// Accepted steps since the stage began: the stage's first state
+    /// predicts the second and third steps, and its pore pressure, an
+    /// algebraic unknown, is that of the previous stage's constraint.
+    stage_steps: usize,
     /// Proposed next step.
     pub dt: f64,
     bdf: Bdf,
@@ -242,6 +249,7 @@ impl Stepper {
             h_prev: 0.0,
             h_prev2: 0.0,
             history: 1,
+            stage_steps: 0,
             dt,
             bdf: Bdf {
                 c0: 0.0,
@@ -270,6 +278,7 @@ impl Stepper {
         self.disc = disc;
         self.set_rescue(0);
         self.history = 1;
+        self.stage_steps = 0;
         self.dt = dt;
     }
 
@@ -784,11 +793,13 @@ impl Stepper {
             return Attempt::NewtonFailed(e);
         }
         // A negative φ beyond round-off (the ghost suspension emptied by a
-        // too-long step) is a failed attempt: retry shorter.
+        // too-long step) is a failed attempt: retry shorter. An undershoot
+        // that the stage inherited may persist, not deepen.
         let l = self.disc.layout;
+        let floor = self.opts.phi_floor();
         if let Some(k) = (PHI..self.trial.len())
             .step_by(NV)
-            .find(|&k| self.trial[k] < -self.opts.phi_undershoot)
+            .find(|&k| self.trial[k] < floor && self.trial[k] < self.x[k])
         {
             let (i, j, _) = l.locate(k);
             return Attempt::NewtonFailed(format!(
@@ -811,6 +822,15 @@ impl Stepper {
         };
         for k in 0..self.x.len() {
             self.delta[k] = factor * (self.trial[k] - self.pred[k]);
+        }
+        // The pore pressure is the multiplier of the volume constraint: it
+        // jumps where the constraint changes (the tilt, the start of a
+        // stage), so the stage's first state does not predict it. The two
+        // steps whose predictor uses that state leave it out of the error.
+        if self.stage_steps < 3 {
+            for k in (P..self.x.len()).step_by(NV) {
+                self.delta[k] = 0.0;
+            }
         }
         self.update_weights();
         let error = self.wrms(&self.delta);
@@ -861,6 +881,7 @@ impl Stepper {
                     self.h_prev = h;
                     self.t += h;
                     self.history = (self.history + 1).min(3);
+                    self.stage_steps += 1;
                     self.stats.steps += 1;
                     let growth = if error > 0.0 {
                         (0.9 * error.powf(-1.0 / 3.0)).clamp(0.2, self.opts.max_ratio)
@@ -964,6 +985,7 @@ impl Stepper {
             rescue_level: self.rescue_level,
             rescue_age: self.rescue_age,
             stats: self.stats,
+            stage_steps: self.stage_steps,
         }
     }
 
@@ -983,6 +1005,7 @@ impl Stepper {
         self.h_prev = s.h_prev;
         self.h_prev2 = s.h_prev2;
         self.history = s.history;
+        self.stage_steps = s.stage_steps;
         self.dt = s.dt;
         self.stats = s.stats;
         self.set_rescue(s.rescue_level);
@@ -1011,8 +1034,10 @@ impl Stepper {
                     t: self.t,
                 });
             }
-            // φ may undershoot zero by round-off of the flux balance.
-            if var == PHI && !(-self.opts.phi_undershoot..phi_rcp).contains(&v) {
+            // φ may undershoot zero by round-off of the flux balance (as
+            // in `attempt`, an inherited undershoot may persist).
+            let low = v < self.opts.phi_floor() && v < self.x[k];
+            if var == PHI && (low || v >= phi_rcp) {
                 return Err(StepError::OutOfRange {
                     field: "phi",
                     i,
