@@ -114,13 +114,13 @@ impl Default for Numerics {
             rescue_max_level: 3,
             rescue_hold_steps: 50,
             reuse_clear_fluid: true,
-            upwind_width: 1e-12,
+            upwind_width: 1e-9,
             beta_floor: 1.0,
             dry_phi: 2e-3,
             dry_time: 1e-4,
             dilute_phi: 5e-3,
             ghost_pressure_factor: 10.0,
-            empty_phi: 1e-10,
+            empty_phi: 1e-12,
             phi_undershoot: 1e-6,
         }
     }

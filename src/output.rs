@@ -130,7 +130,8 @@ fn timeseries_row(s: &Sample) -> Vec<String> {
         opt(s.h_bed_paper),
         opt(s.u_surf_paper),
         opt(s.u_surf_sedfoam),
-        number(s.grain_volume),
+        // All digits: it is conserved to round-off.
+        format!("{:e}", s.grain_volume),
         number(s.dt),
         s.steps.to_string(),
     ]

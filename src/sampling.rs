@@ -111,7 +111,7 @@ pub fn random_case(rng: &mut Rng, scope: Scope) -> Vec<String> {
     );
     set(
         "physics.nu_max",
-        format!("{:.4e}", rng.log_uniform(0.01, 100.0)),
+        format!("{:.4e}", rng.log_uniform(0.01, 10.0)),
     );
     if rng.chance(0.25) {
         set("physics.strain_rate", "deviatoric".into());

@@ -36,6 +36,10 @@ use crate::numerics::Numerics;
 /// one more is a margin.
 const HALO: usize = 2;
 
+/// Content difference below which |φ_lo - φ_hi| is smoothed in the
+/// positivity correction of the upwind donor (docs/NUMERICS.md §6 item 4).
+const DONOR_EPS: f64 = 1e-12;
+
 /// The time-derivative approximation ∂q/∂t ≈ c0 q + hist\[q\] for one step.
 #[derive(Clone, Debug)]
 pub struct Bdf {
@@ -836,10 +840,22 @@ impl Discretisation {
         let phi_lo = self.cell_var(x, face.lo, PHI);
         let phi_hi = self.cell_var(x, face.hi, PHI);
         let (w, dw) = self.upwind_weight(us.v);
-        let mut phi = Lin::<4>::cst(w * phi_lo.v + (1.0 - w) * phi_hi.v);
-        phi.grad(w, &phi_lo)
-            .grad(1.0 - w, &phi_hi)
-            .grad(dw * (phi_lo.v - phi_hi.v), &us);
+        // The smoothed donor w φ_lo + (1-w) φ_hi, less 2 w (1-w) |φ_lo - φ_hi|:
+        // the plain blend gives the downstream cell's content to the flux
+        // and drains an empty cell next to a full one where |u| ~ U_w; with
+        // the correction the flux out of a cell never exceeds |u| times its
+        // own content, and at u = 0 the donor is the emptier cell
+        // (docs/NUMERICS.md §6 item 4). |Δ| is smoothed at Δ = 0 on DONOR_EPS.
+        let diff = phi_lo.v - phi_hi.v;
+        let root = (diff * diff + DONOR_EPS * DONOR_EPS).sqrt();
+        let abs = root - DONOR_EPS;
+        let d_abs = diff / root;
+        let c = 2.0 * w * (1.0 - w);
+        let dc = 2.0 * dw * (1.0 - 2.0 * w);
+        let mut phi = Lin::<4>::cst(w * phi_lo.v + (1.0 - w) * phi_hi.v - c * abs);
+        phi.grad(w - c * d_abs, &phi_lo)
+            .grad(1.0 - w + c * d_abs, &phi_hi)
+            .grad(dw * diff - dc * abs, &us);
         let mut one_minus = Lin::<4>::cst(1.0);
         one_minus.add(-1.0, &phi);
         let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
@@ -1059,5 +1075,47 @@ impl Discretisation {
 
     pub fn is_empty(&self) -> bool {
         self.layout.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The donor never drains an empty cell: for every face velocity, the
+    /// flux out of a cell is at most |u| times that cell's content.
+    #[test]
+    fn the_smoothed_donor_never_drains_an_empty_cell() {
+        let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
+        let d = Discretisation::new(
+            grid,
+            Closures::montella2021(),
+            [0.0, -9.81],
+            false,
+            &Numerics::default(),
+        );
+        let l = d.layout;
+        let face = d.y_face(0, 2);
+        for (lo, hi) in [(0.5, 0.0), (0.0, 0.5), (0.5, 1e-8), (1e-8, 0.5), (0.3, 0.3)] {
+            for k in -60..=60 {
+                let u = 1e-9 * (k as f64 / 10.0);
+                let mut x = vec![0.0; l.len()];
+                x[l.idx(0, 1, PHI)] = lo;
+                x[l.idx(0, 2, PHI)] = hi;
+                x[face.slot] = u;
+                let (fs, _) = d.fluxes(&x, &face, 1.0);
+                // fs > 0 carries grains up, out of the lower cell.
+                let out_of_lo = fs.v.max(0.0);
+                let out_of_hi = (-fs.v).max(0.0);
+                assert!(
+                    out_of_lo <= u.abs() * lo * (1.0 + 1e-12) + 1e-24,
+                    "{lo} {hi} {u}"
+                );
+                assert!(
+                    out_of_hi <= u.abs() * hi * (1.0 + 1e-12) + 1e-24,
+                    "{lo} {hi} {u}"
+                );
+            }
+        }
     }
 }
