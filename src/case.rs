@@ -990,7 +990,14 @@ fn remove_unknown_keys(
     }
     for (k, dotted) in unknown {
         user.remove(&k);
-        out.push((dotted, unknown_key_message(&k, &names)));
+        let message = if dotted == "sweep" {
+            "a `[sweep]` table makes this file a sweep: run it with `dilatant sweep FILE` \
+             (each point then runs as a case)"
+                .to_string()
+        } else {
+            unknown_key_message(&k, &names)
+        };
+        out.push((dotted, message));
     }
 }
 

@@ -8,6 +8,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
@@ -16,6 +18,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use dilatant::case::Case;
 use dilatant::driver::{self, Monitor, Options};
 use dilatant::fmt::number;
+use dilatant::runner::{self, JobResult, Status};
 use dilatant::simulation::{RunError, Silent, Simulation, Stage, Stop};
 use dilatant::solver::stepper::Trace;
 
@@ -66,6 +69,63 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Run every point of a sweep, in parallel, into DIR/<point>, and write
+    /// DIR/sweep.csv (a row per point: its values and its summary's scalars).
+    /// Points already finished by this build are not run again; an
+    /// interrupted sweep continues where it stopped when rerun.
+    Sweep {
+        /// Case file: the base case, with a `[sweep]` table unless --vary is given.
+        case: PathBuf,
+        /// A key and its values, e.g. physics.slope_deg=25,28,30 (repeatable;
+        /// replaces the file's [sweep]).
+        #[arg(long, value_name = "KEY=V1,V2,...")]
+        vary: Vec<String>,
+        /// Combine the --vary lists side by side instead of every combination.
+        #[arg(long)]
+        zip: bool,
+        /// Runs at once [default: the available cores].
+        #[arg(long, value_name = "N")]
+        jobs: Option<usize>,
+        /// Output directory [default: runs/<case name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a key of every point, as for `run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// No progress bar or report.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Reproduce a paper's results: every run, the figures (PNG and SVG) and
+    /// REPORT.md, with the experiments overlaid.
+    Reproduce {
+        /// The paper.
+        #[arg(value_enum)]
+        paper: Paper,
+        /// Output directory (figures, REPORT.md, runs/).
+        #[arg(long, default_value = "reproduction")]
+        out: PathBuf,
+        /// Runs at once [default: the available cores].
+        #[arg(long, value_name = "N")]
+        jobs: Option<usize>,
+        /// Coarser mesh, shorter runs: the same figures and report in under
+        /// a minute, for a smoke test (the numbers are not for comparison).
+        #[arg(long)]
+        quick: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Plot a run directory (time series and profiles, with the experiment
+    /// of its φ0 if there is one), or a sweep directory (the varied
+    /// parameter against the key scalars, and every point).
+    Plot {
+        /// A run's output directory, or a sweep's (holding sweep.csv).
+        dir: PathBuf,
+        /// Where the figures go [default: DIR/plots].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250 cells.
     Bench {
         /// Simulated time after the tilt [s].
@@ -75,6 +135,14 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+}
+
+/// The papers `reproduce` knows.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Paper {
+    /// Montellà, Chauchat, Chareyre, Bonamy & Hsu, J. Fluid Mech. 925 A13
+    /// (2021): the 1-D runs of §3.1–3.4, figures 2–12 and table 4.
+    Montella2021,
 }
 
 /// The benchmark case (also `cases/fig2_phi0_0.592.toml`).
@@ -104,12 +172,7 @@ fn main() -> ExitCode {
                 trace,
                 ..Options::default()
             };
-            let flag = opts.interrupt.clone();
-            if let Err(e) =
-                ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
-            {
-                eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
-            }
+            on_interrupt(&opts.interrupt);
             match resume {
                 Some(dir) => resume_run(case.as_deref(), &dir, &set, quiet, &opts),
                 None => run(
@@ -122,7 +185,33 @@ fn main() -> ExitCode {
             }
         }
         Command::Check { case, set } => check(&case, &set),
+        Command::Sweep {
+            case,
+            vary,
+            zip,
+            jobs,
+            out,
+            set,
+            quiet,
+        } => sweep(&case, &vary, zip, jobs, out, &set, quiet),
+        Command::Reproduce {
+            paper: Paper::Montella2021,
+            out,
+            jobs,
+            quick,
+            quiet,
+        } => reproduce(out, jobs, quick, quiet),
+        Command::Plot { dir, out } => plot(&dir, out),
         Command::Bench { end, set } => bench(end, &set),
+    }
+}
+
+/// Sets `flag` on Ctrl-C (or SIGTERM): runs stop at their next step with
+/// their outputs and checkpoint written.
+fn on_interrupt(flag: &Arc<AtomicBool>) {
+    let flag = flag.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
+        eprintln!("warning: no signal handler ({e}); Ctrl-C will not save outputs");
     }
 }
 
@@ -394,6 +483,193 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
         Some(s) => {
             eprintln!("bench run did not finish: {s:?}");
             ExitCode::from(1)
+        }
+    }
+}
+
+/// Prints what became of a set of runs; the exit code: 130 if interrupted,
+/// 1 if any failed (each listed with its message), else 0.
+fn report_set(results: &[JobResult], quiet: bool, rerun: &str) -> ExitCode {
+    let count = |f: &dyn Fn(&Status) -> bool| results.iter().filter(|r| f(&r.status)).count();
+    let finished = count(&|s| *s == Status::Finished);
+    let unchanged = count(&|s| *s == Status::Unchanged);
+    let interrupted = count(&|s| *s == Status::Interrupted);
+    let failed: Vec<&JobResult> = results
+        .iter()
+        .filter(|r| matches!(r.status, Status::Failed(_)))
+        .collect();
+    if !quiet {
+        println!(
+            "{} runs: {finished} finished, {unchanged} unchanged (already finished by this \
+             build), {} failed, {interrupted} interrupted or not started",
+            results.len(),
+            failed.len()
+        );
+    }
+    for r in &failed {
+        if let Status::Failed(m) = &r.status {
+            eprintln!("error: run {} failed ({}): {m}", r.name, r.dir.display());
+        }
+    }
+    if interrupted > 0 {
+        eprintln!("interrupted; continue with: {rerun}");
+        ExitCode::from(130)
+    } else if failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
+/// Quotes a path for a shell command line if it needs it.
+fn shell_path(p: &Path) -> String {
+    let s = p.display().to_string();
+    if s.chars()
+        .all(|c| c.is_ascii_alphanumeric() || "/._-=@+,".contains(c))
+    {
+        s
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+fn sweep(
+    path: &Path,
+    vary: &[String],
+    zip: bool,
+    jobs: Option<usize>,
+    out: Option<PathBuf>,
+    set: &[String],
+    quiet: bool,
+) -> ExitCode {
+    let origin = path.display().to_string();
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => return bad_input(&format!("{origin}: cannot read the case file: {e}")),
+    };
+    let (base, from_file) = match dilatant::sweep::split_case(&text) {
+        Ok(x) => x,
+        Err(e) => return bad_input(&format!("{origin}: {e}")),
+    };
+    let plan = if vary.is_empty() {
+        match from_file {
+            Some(mut s) => {
+                if zip {
+                    s.mode = dilatant::sweep::Mode::Zip;
+                }
+                Ok(s)
+            }
+            None => Err(format!(
+                "{origin} has no [sweep] table: give the values with --vary KEY=V1,V2,..."
+            )),
+        }
+    } else {
+        dilatant::sweep::Sweep::from_args(vary, zip)
+    };
+    let plan = match plan {
+        Ok(p) => p,
+        Err(e) => return bad_input(&e),
+    };
+    let stem = path
+        .file_stem()
+        .map_or("case".into(), |s| s.to_string_lossy().into_owned());
+    let dir = match out {
+        Some(d) => d,
+        None => match Case::parse(&base, &origin, &stem, set) {
+            Ok(c) => PathBuf::from("runs").join(&c.name),
+            Err(e) => return bad_input(&e.to_string()),
+        },
+    };
+    let jobs_list = match dilatant::sweep::jobs(&base, &origin, &stem, &plan, set, &dir) {
+        Ok(j) => j,
+        Err(e) => return bad_input(&e),
+    };
+    let threads = jobs.unwrap_or_else(runner::default_threads);
+    if !quiet {
+        println!(
+            "sweep of {} points into {} on {threads} threads",
+            jobs_list.len(),
+            dir.display()
+        );
+    }
+    let interrupt = Arc::new(AtomicBool::new(false));
+    on_interrupt(&interrupt);
+    let plain: Vec<runner::Job> = jobs_list.iter().map(|(_, j)| j.clone()).collect();
+    let results = runner::run_all(&plain, threads, &interrupt, !quiet);
+    let table = dir.join("sweep.csv");
+    if let Err(e) = dilatant::output::write_atomic(
+        &table,
+        &dilatant::sweep::table_csv(&plan, &jobs_list, &results),
+    ) {
+        eprintln!("error: {}: {e}", table.display());
+        return ExitCode::from(EXIT_IO);
+    }
+    if !quiet {
+        println!("  table of the points: {}", table.display());
+    }
+    let rerun = std::env::args()
+        .map(|a| shell_path(Path::new(&a)))
+        .collect::<Vec<_>>()
+        .join(" ");
+    report_set(&results, quiet, &rerun)
+}
+
+fn reproduce(out: PathBuf, jobs: Option<usize>, quick: bool, quiet: bool) -> ExitCode {
+    let threads = jobs.unwrap_or_else(runner::default_threads);
+    let interrupt = Arc::new(AtomicBool::new(false));
+    on_interrupt(&interrupt);
+    if !quiet {
+        println!(
+            "reproducing Montellà et al. (2021){} into {} on {threads} threads",
+            if quick { ", quick mode" } else { "" },
+            out.display()
+        );
+    }
+    let start = Instant::now();
+    let opts = dilatant::reproduce::Options {
+        out: out.clone(),
+        threads,
+        quick,
+        progress: !quiet,
+        interrupt,
+    };
+    let done = match dilatant::reproduce::reproduce(&opts) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_IO);
+        }
+    };
+    let rerun = std::env::args()
+        .map(|a| shell_path(Path::new(&a)))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let code = report_set(&done.results, quiet, &rerun);
+    if !quiet && !done.figures.is_empty() {
+        println!(
+            "  {} figure files and {} in {}; {:.1} s wall",
+            done.figures.len(),
+            done.report.display(),
+            out.display(),
+            start.elapsed().as_secs_f64()
+        );
+    }
+    code
+}
+
+fn plot(dir: &Path, out: Option<PathBuf>) -> ExitCode {
+    let out = out.unwrap_or_else(|| dir.join("plots"));
+    match dilatant::plot_run::plot_dir(dir, &out) {
+        Ok(files) => {
+            for f in &files {
+                println!("{}", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(dilatant::plot_run::PlotError::Input(e)) => bad_input(&e),
+        Err(dilatant::plot_run::PlotError::Io(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_IO)
         }
     }
 }

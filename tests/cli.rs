@@ -1,32 +1,15 @@
 //! The command line end to end: outputs, their columns, failures, signals.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
-fn dilatant(args: &[&str], dir: &Path) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_dilatant"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::{case_path, dilatant};
 
 fn header(path: &Path) -> Vec<String> {
     let mut r = csv::Reader::from_path(path).unwrap();
     r.headers().unwrap().iter().map(String::from).collect()
-}
-
-fn case_path(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("cases")
-        .join(name)
-        .display()
-        .to_string()
 }
 
 /// Starts a run of the loose case into `dir/out` that lasts long enough to

@@ -1,0 +1,328 @@
+//! `dilatant plot DIR`: the figures of one run (its time series and its
+//! profiles, with the experiment of its φ0 overlaid if there is one) or of
+//! a sweep (the varied parameter against the key scalars, and the time
+//! series of every point).
+
+use std::path::{Path, PathBuf};
+
+use crate::plot::{self, Figure, INK, Legend, Mark, Panel, Series};
+use crate::results::{Run, experiment};
+
+/// Why a directory could not be plotted.
+#[derive(Debug)]
+pub enum PlotError {
+    /// Not a run or sweep directory, or its outputs are unreadable.
+    Input(String),
+    /// A figure could not be written.
+    Io(String),
+}
+
+/// Plots `dir` (a run's or a sweep's directory) into `out`; returns the
+/// files written.
+pub fn plot_dir(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    let sweep = dir.join("sweep.csv");
+    let is_sweep = sweep.is_file();
+    if !is_sweep && !dir.join("summary.json").is_file() {
+        return Err(PlotError::Input(format!(
+            "{} holds neither a run's outputs (summary.json) nor a sweep's (sweep.csv)",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(out).map_err(|e| PlotError::Io(format!("{}: {e}", out.display())))?;
+    let figures = if is_sweep {
+        let text = std::fs::read_to_string(&sweep)
+            .map_err(|e| PlotError::Input(format!("{}: {e}", sweep.display())))?;
+        sweep_figures(dir, &text)?
+    } else {
+        let run = Run::load(dir).map_err(PlotError::Input)?;
+        run_figures(&run, &run_label(&run))
+    };
+    let mut files = Vec::new();
+    for (name, fig) in figures {
+        files.extend(plot::save(&fig, &out.join(name)).map_err(PlotError::Io)?);
+    }
+    Ok(files)
+}
+
+fn run_label(run: &Run) -> String {
+    run.summary["name"].as_str().unwrap_or("run").to_string()
+}
+
+fn series(label: String, points: Vec<(f64, f64)>, k: usize, n: usize, mark: Mark) -> Series {
+    Series {
+        label: Some(label),
+        points,
+        color: plot::sequential(k, n),
+        mark,
+    }
+}
+
+/// The time series (v* linear and log, p*, φ̄ and h_bed) and the profiles.
+fn run_figures(run: &Run, label: &str) -> Vec<(String, Figure)> {
+    let phi0 = run.num("phi0");
+    let exp = experiment(phi0);
+    let panel = |title: &str, y: &str| Panel {
+        title: title.into(),
+        x_label: "t* = t / √(d/g)".into(),
+        y_label: y.into(),
+        ..Panel::default()
+    };
+    let ours = |column: &str| Series {
+        label: Some(label.to_string()),
+        points: run.against_t_star(column),
+        color: plot::PALETTE[0],
+        mark: Mark::Line,
+    };
+    let theirs = |points: &[(f64, f64)]| {
+        exp.as_ref().map(|e| Series {
+            label: Some(format!("experiment φ0 = {}", e.phi0)),
+            points: points.to_vec(),
+            color: INK,
+            mark: Mark::Points,
+        })
+    };
+    let mut v = panel("(a) surface velocity", "v* = u_surf / √(g d)");
+    v.legend = Legend::UpperLeft;
+    v.series.push(ours("u_surf_star"));
+    let mut v_log = panel("(b) surface velocity, log scale", "v*");
+    v_log.log_y = true;
+    v_log.legend = Legend::LowerRight;
+    v_log.series.push(ours("u_surf_star"));
+    let mut p = panel("(c) basal excess pore pressure", "p* = p / (ρf g h0)");
+    p.legend = Legend::LowerRight;
+    p.series.push(ours("p_bottom_star"));
+    if let Some(e) = &exp {
+        v.series.extend(theirs(&e.velocity));
+        v_log.series.extend(theirs(&e.velocity));
+        p.series.extend(theirs(&e.pressure));
+    }
+    let mut phi = panel("(d) mean packing below the surface", "φ̄");
+    phi.series.push(ours("phi_mean"));
+    let mut h = panel("(e) bed height", "h_bed [mm]");
+    h.series.push(Series {
+        points: run.series.xy("t_star", 1.0, "h_bed", 1e3),
+        ..ours("h_bed")
+    });
+    let mut iv = panel("(f) viscous number of the bed", "Ī_v");
+    iv.log_y = true;
+    iv.series.push(ours("iv_mean"));
+    let timeseries = Figure {
+        panels: vec![v, v_log, p, phi, h, iv],
+        columns: 2,
+        panel_size: (560, 400),
+    };
+    let profiles = Figure {
+        panels: profile_panels(run, &run.profile_times(), &PROFILE_FIELDS, ""),
+        columns: 2,
+        panel_size: (560, 460),
+    };
+    vec![
+        ("timeseries".into(), timeseries),
+        ("profiles".into(), profiles),
+    ]
+}
+
+/// A profile field: (panel title, `profiles.csv` column, scale, axis label).
+pub type Field = (&'static str, &'static str, f64, &'static str);
+
+/// The fields `plot` draws; the paper's figures 3 and 4 are the first four.
+pub const PROFILE_FIELDS: [Field; 6] = [
+    ("(a) packing", "phi", 1.0, "φ"),
+    ("(b) grain velocity", "us_x", 1e3, "u^s_x [mm/s]"),
+    (
+        "(c) excess particle pressure",
+        "p_particle_excess",
+        1.0,
+        "P − φ Δρ g cos θ (h_bed − y) [Pa]",
+    ),
+    ("(d) excess pore pressure", "p", 1.0, "p [Pa]"),
+    ("(e) contact pressure", "p_contact", 1.0, "P_c [Pa]"),
+    ("(f) shear-induced pressure", "p_shear", 1.0, "P_s [Pa]"),
+];
+
+/// Lower end of the φ axis of profiles: a partly filled surface cell would
+/// squash it.
+const PHI_AXIS_MIN: f64 = 0.53;
+
+/// A panel per field with the run's profile at each of `times` (those it
+/// has); the grains' fields in the bed only (φ at least half the column's
+/// largest), the pore pressure over the column.
+pub fn profile_panels(run: &Run, times: &[f64], fields: &[Field], suffix: &str) -> Vec<Panel> {
+    let available = run.profile_times();
+    let times: Vec<f64> = times
+        .iter()
+        .filter_map(|t| available.iter().copied().find(|a| (a - t).abs() < 1e-9))
+        .collect();
+    let mut panels = Vec::new();
+    for &(title, column, scale, x) in fields {
+        let mut panel = Panel {
+            title: format!("{title}{suffix}"),
+            x_label: x.into(),
+            y_label: "y [mm]".into(),
+            legend: Legend::UpperRight,
+            ..Panel::default()
+        };
+        for (k, t) in times.iter().enumerate() {
+            let points = match column {
+                "p" => run.profile(*t, column, scale),
+                "phi" => run
+                    .bed_profile(*t, column, scale)
+                    .into_iter()
+                    .filter(|p| p.0 >= PHI_AXIS_MIN)
+                    .collect(),
+                _ => run.bed_profile(*t, column, scale),
+            };
+            let t_star = t / run.num("time_scale");
+            panel.series.push(series(
+                format!("t* = {} ({} s)", plot::tick(t_star), plot::tick(*t)),
+                points,
+                k,
+                times.len(),
+                Mark::Line,
+            ));
+        }
+        panels.push(panel);
+    }
+    panels
+}
+/// The scalars of `sweep.csv` drawn against the varied parameter.
+const KEY_SCALARS: [(&str, &str); 6] = [
+    ("u_surf_star_final", "v* at the end"),
+    ("u_surf_star_max", "largest v*"),
+    ("steady_u_surf_star", "steady v*, closed form"),
+    ("p_bottom_min", "min p_bottom [Pa]"),
+    ("p_bottom_max", "max p_bottom [Pa]"),
+    ("t_p_bottom_min", "time of min p_bottom [s]"),
+];
+
+/// A sweep: each key scalar against the first varied key (one curve per
+/// combination of the others), and the time series of every point.
+fn sweep_figures(dir: &Path, text: &str) -> Result<Vec<(String, Figure)>, PlotError> {
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = reader
+        .headers()
+        .map_err(|e| PlotError::Input(format!("sweep.csv: {e}")))?
+        .iter()
+        .map(String::from)
+        .collect();
+    let status = header.iter().position(|h| h == "status").ok_or_else(|| {
+        PlotError::Input("sweep.csv has no `status` column: not a sweep table".into())
+    })?;
+    let keys: Vec<String> = header[1..status].to_vec();
+    let rows: Vec<Vec<String>> = reader
+        .records()
+        .map(|r| r.map(|r| r.iter().map(String::from).collect()))
+        .collect::<Result<_, _>>()
+        .map_err(|e| PlotError::Input(format!("sweep.csv: {e}")))?;
+    if keys.is_empty() || rows.is_empty() {
+        return Err(PlotError::Input(
+            "sweep.csv has no varied key or no point".into(),
+        ));
+    }
+    let column = |name: &str| header.iter().position(|h| h == name);
+    // x: the first varied key, numeric if every value is (else the point's
+    // index); curves: the combinations of the other keys.
+    let numeric = rows.iter().all(|r| r[1].parse::<f64>().is_ok());
+    let x_of = |k: usize, r: &[String]| {
+        if numeric {
+            r[1].parse::<f64>().unwrap_or(f64::NAN)
+        } else {
+            k as f64
+        }
+    };
+    let mut groups: Vec<String> = Vec::new();
+    for r in &rows {
+        let g = group_label(&keys, r);
+        if !groups.contains(&g) {
+            groups.push(g);
+        }
+    }
+    let x_label = if numeric {
+        keys[0].clone()
+    } else {
+        format!("point index ({})", keys[0])
+    };
+    let mut panels = Vec::new();
+    for (scalar, title) in KEY_SCALARS {
+        let Some(c) = column(scalar) else { continue };
+        let mut panel = Panel {
+            title: title.into(),
+            x_label: x_label.clone(),
+            y_label: scalar.into(),
+            ..Panel::default()
+        };
+        for (g, group) in groups.iter().enumerate() {
+            let mut points: Vec<(f64, f64)> = rows
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| group_label(&keys, r) == *group)
+                .map(|(k, r)| (x_of(k, r), r[c].parse().unwrap_or(f64::NAN)))
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            panel.series.push(Series {
+                label: (!group.is_empty()).then(|| group.clone()),
+                points,
+                color: plot::sequential(g, groups.len()),
+                mark: Mark::Points,
+            });
+        }
+        panels.push(panel);
+    }
+    let scalars = Figure {
+        panels,
+        columns: 3,
+        panel_size: (480, 380),
+    };
+    let mut v = Panel {
+        title: "(a) surface velocity of every point".into(),
+        x_label: "t*".into(),
+        y_label: "v*".into(),
+        legend: Legend::UpperLeft,
+        ..Panel::default()
+    };
+    let mut p = Panel {
+        title: "(b) basal excess pore pressure".into(),
+        x_label: "t*".into(),
+        y_label: "p*".into(),
+        legend: Legend::LowerRight,
+        ..Panel::default()
+    };
+    for (k, r) in rows.iter().enumerate() {
+        let Ok(run) = Run::load(&dir.join(&r[0])) else {
+            continue;
+        };
+        v.series.push(series(
+            r[0].clone(),
+            run.against_t_star("u_surf_star"),
+            k,
+            rows.len(),
+            Mark::Line,
+        ));
+        p.series.push(series(
+            r[0].clone(),
+            run.against_t_star("p_bottom_star"),
+            k,
+            rows.len(),
+            Mark::Line,
+        ));
+    }
+    let series_fig = Figure {
+        panels: vec![v, p],
+        columns: 2,
+        panel_size: (640, 460),
+    };
+    Ok(vec![
+        ("sweep_scalars".into(), scalars),
+        ("sweep_timeseries".into(), series_fig),
+    ])
+}
+
+/// The values of the varied keys after the first, as a label.
+fn group_label(keys: &[String], row: &[String]) -> String {
+    keys.iter()
+        .enumerate()
+        .skip(1)
+        .map(|(i, k)| format!("{} = {}", k.rsplit('.').next().unwrap_or(k), row[1 + i]))
+        .collect::<Vec<_>>()
+        .join(", ")
+}

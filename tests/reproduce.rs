@@ -1,0 +1,169 @@
+//! `dilatant reproduce montella2021 --quick` end to end: every figure
+//! drawn with data and written well-formed, every quantity of the report
+//! present, the steady state against the experiment and the closed form,
+//! and an unchanged rerun that runs nothing.
+
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use dilatant::plot::Mark;
+use dilatant::reproduce::{Options, reproduce};
+use dilatant::runner::{Status, default_threads};
+
+/// The cells of the report's table row that starts with `| label |`.
+fn row<'a>(report: &'a str, label: &str) -> Vec<&'a str> {
+    let start = format!("| {label} |");
+    let line = report
+        .lines()
+        .find(|l| l.starts_with(&start))
+        .unwrap_or_else(|| panic!("no row `{label}` in the report"));
+    line.trim_matches('|').split(" | ").map(str::trim).collect()
+}
+
+/// The leading number of a cell such as `0.01187 ± 0.00001`.
+fn number(cell: &str) -> f64 {
+    cell.split_whitespace()
+        .next()
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("`{cell}` is not a number"))
+}
+
+#[test]
+fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = Options {
+        out: dir.path().to_path_buf(),
+        threads: default_threads(),
+        quick: true,
+        progress: false,
+        interrupt: Arc::new(AtomicBool::new(false)),
+    };
+    let done = reproduce(&opts).unwrap();
+    for r in &done.results {
+        assert_eq!(r.status, Status::Finished, "{}", r.name);
+    }
+    // Every figure of the paper's §3.1–3.4 and the comparison with SedFoam,
+    // each curve with points.
+    let mut names: Vec<&str> = done.drawn.iter().map(|(n, _)| n.as_str()).collect();
+    names.sort_unstable();
+    let mut expected = vec![
+        "figure2",
+        "figure3",
+        "figure4",
+        "figure5",
+        "figure6",
+        "figure7",
+        "figure8",
+        "figure9",
+        "figure10",
+        "figure11",
+        "figure12a",
+        "figure12b",
+        "sedfoam_comparison",
+    ];
+    expected.sort_unstable();
+    assert_eq!(names, expected);
+    for (name, fig) in &done.drawn {
+        for panel in &fig.panels {
+            assert!(
+                !panel.series.is_empty(),
+                "{name}: {} has no curve",
+                panel.title
+            );
+            for s in &panel.series {
+                let least = if s.mark == Mark::Points { 1 } else { 2 };
+                let finite = s
+                    .points
+                    .iter()
+                    .filter(|p| p.0.is_finite() && p.1.is_finite());
+                assert!(
+                    finite.count() >= least,
+                    "{name}: {}: `{:?}` has no points",
+                    panel.title,
+                    s.label
+                );
+            }
+        }
+        // Figures 2, 6 and 7–9 overlay the experiments; 12a the line of (3.5).
+        let labels: Vec<String> = fig.panels[0]
+            .series
+            .iter()
+            .filter_map(|s| s.label.clone())
+            .collect();
+        if ["figure2", "figure6", "figure7", "figure8", "figure9"].contains(&name.as_str()) {
+            assert!(
+                labels.iter().any(|l| l.starts_with("exp.")),
+                "{name}: {labels:?}"
+            );
+        }
+        if name == "figure12a" {
+            assert!(labels.iter().any(|l| l.starts_with("(3.5)")), "{labels:?}");
+        }
+    }
+    assert_eq!(done.figures.len(), 2 * expected.len());
+    for f in &done.figures {
+        common::assert_figure_file(f);
+    }
+    // The report: a row per quantity, each with our number.
+    let report = std::fs::read_to_string(&done.report).unwrap();
+    for label in ["v*∞, present rheology", "v*∞, Chèvremont rheology"] {
+        let cells = row(&report, label);
+        assert_eq!(cells.len(), 8, "{cells:?}");
+        assert!(cells[1].contains(" ± "), "{cells:?}: ours with its error");
+    }
+    for label in [
+        "present, ours",
+        "present, paper (unit not stated)",
+        "Chèvremont, ours",
+        "Chèvremont, paper (unit not stated)",
+    ] {
+        let cells = row(&report, label);
+        assert_eq!(cells.len(), 4, "{cells:?}");
+        assert!(!cells.contains(&"–"), "{cells:?}");
+    }
+    for rheology in ["present", "Chèvremont"] {
+        for phi0 in ["0.562", "0.578", "0.583", "0.592"] {
+            let line = report
+                .lines()
+                .find(|l| l.starts_with(&format!("| {rheology} | {phi0}")))
+                .unwrap_or_else(|| panic!("no row for {rheology}, {phi0}"));
+            assert_eq!(line.trim_matches('|').split(" | ").count(), 11, "{line}");
+        }
+    }
+    for label in [
+        "table 4, present rheology",
+        "table 4, Chèvremont rheology",
+        "figure 10, θ = 28°, φ0 = 0.580",
+        "figure 10, θ = 30°, φ0 = 0.580",
+    ] {
+        assert_eq!(row(&report, label).len(), 5);
+    }
+    for slope in ["24°", "26°", "28°", "30°", "32°"] {
+        let cells = row(&report, slope);
+        assert_eq!(cells.len(), 9, "{cells:?}");
+        assert!(!cells.contains(&"–"), "{cells:?}");
+    }
+    for (name, _) in &done.drawn {
+        assert!(
+            report.contains(&format!("({name}.png)")),
+            "{name} not listed"
+        );
+    }
+    // The steady surface velocity of the present rheology at 25°: within
+    // 10 % of the experiment's 0.0120 and 2 % of the closed form.
+    let steady = row(&report, "v*∞, present rheology");
+    let (ours, closed) = (number(steady[1]), number(steady[4]));
+    assert!((ours / 0.0120 - 1.0).abs() < 0.10, "{ours} against 0.0120");
+    assert!(
+        (ours / closed - 1.0).abs() < 0.02,
+        "{ours} against {closed}"
+    );
+    // An unchanged rerun runs nothing and redraws the same report.
+    let again = reproduce(&opts).unwrap();
+    for r in &again.results {
+        assert_eq!(r.status, Status::Unchanged, "{}", r.name);
+    }
+    assert_eq!(std::fs::read_to_string(&again.report).unwrap(), report);
+}
