@@ -86,7 +86,7 @@ enum Command {
         /// Runs at once [default: the available cores].
         #[arg(long, value_name = "N")]
         jobs: Option<usize>,
-        /// Output directory [default: runs/<case name>].
+        /// Output directory [default: runs/<case name>.sweep].
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override a key of every point, as for `run`.
@@ -557,7 +557,7 @@ fn sweep(
                 if zip {
                     s.mode = dilatant::sweep::Mode::Zip;
                 }
-                Ok(s)
+                s.check().map(|()| s)
             }
             None => Err(format!(
                 "{origin} has no [sweep] table: give the values with --vary KEY=V1,V2,..."
@@ -576,7 +576,7 @@ fn sweep(
     let dir = match out {
         Some(d) => d,
         None => match Case::parse(&base, &origin, &stem, set) {
-            Ok(c) => PathBuf::from("runs").join(&c.name),
+            Ok(c) => PathBuf::from("runs").join(format!("{}.sweep", c.name)),
             Err(e) => return bad_input(&e.to_string()),
         },
     };

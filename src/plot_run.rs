@@ -59,8 +59,11 @@ fn series(label: String, points: Vec<(f64, f64)>, k: usize, n: usize, mark: Mark
 
 /// The time series (v* linear and log, p*, φ̄ and h_bed) and the profiles.
 fn run_figures(run: &Run, label: &str) -> Vec<(String, Figure)> {
+    // The experiments are at 25°: overlaid on runs at that slope only.
     let phi0 = run.num("phi0");
-    let exp = experiment(phi0);
+    let exp = ((run.case.physics.slope_deg - 25.0).abs() < 1e-9)
+        .then(|| experiment(phi0))
+        .flatten();
     let panel = |title: &str, y: &str| Panel {
         title: title.into(),
         x_label: "t* = t / √(d/g)".into(),

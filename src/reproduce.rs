@@ -46,6 +46,9 @@ const SEDFOAM: [(&str, &str); 2] = [
     ),
 ];
 
+/// SedFoam's runs: extremes and end values (data/sedfoam_runs/).
+const SEDFOAM_SUMMARY: &str = include_str!("../data/sedfoam_runs/summary.csv");
+
 /// Options of a reproduction.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -134,9 +137,12 @@ pub fn reproduce(opts: &Options) -> Result<Reproduction, String> {
             report: PathBuf::new(),
         });
     }
+    // The finished runs of this build and case (a failed run's partial
+    // outputs are not drawn or tabulated: the report lists it instead).
     let mut runs: BTreeMap<String, Run> = BTreeMap::new();
-    for r in &results {
-        if let Ok(run) = Run::load(&r.dir) {
+    for (job, r) in plain.iter().zip(&results) {
+        let finished = crate::runner::summary_of(job).is_some_and(|s| s["status"] == "finished");
+        if let (true, Ok(run)) = (finished, Run::load(&r.dir)) {
             runs.insert(r.name.clone(), run);
         }
     }
@@ -483,7 +489,7 @@ fn figures(runs: &BTreeMap<String, Run>) -> Result<Vec<(String, Figure)>, String
     {
         let slopes = [24.0, 26.0, 28.0, 30.0, 32.0];
         let mut a = Panel {
-            title: "(a) basal pore-pressure minimum, with (3.5)".into(),
+            title: "(a) basal pore-pressure minimum after 1 s, with (3.5)".into(),
             x_label: "θ [°]".into(),
             y_label: "min p [Pa]".into(),
             legend: Legend::LowerLeft,
@@ -506,7 +512,7 @@ fn figures(runs: &BTreeMap<String, Run>) -> Result<Vec<(String, Figure)>, String
                     "fig12",
                     &[("slope_deg", Num(slope)), ("phi0", Num(*phi0))],
                 ) {
-                    pa.push((slope, run.num("p_bottom_min")));
+                    pa.push((slope, min_after_tilt(run).0));
                     pb.push((slope, bulk_viscous_number(run)));
                 }
             }
@@ -555,7 +561,7 @@ fn figures(runs: &BTreeMap<String, Run>) -> Result<Vec<(String, Figure)>, String
             title: "(b) basal excess pore pressure".into(),
             x_label: "t*".into(),
             y_label: "p*".into(),
-            legend: Legend::LowerRight,
+            legend: Legend::Hidden,
             ..Panel::default()
         };
         for (k, (suite, phi0, label)) in [
@@ -567,7 +573,13 @@ fn figures(runs: &BTreeMap<String, Run>) -> Result<Vec<(String, Figure)>, String
         .into_iter()
         .enumerate()
         {
-            if let Some(run) = find(runs, suite, &[("phi0", Num(phi0))]) {
+            let key = [("preset", Text("montella2021")), ("phi0", Num(phi0))];
+            let run = if suite == "fine" {
+                find(runs, suite, &key)
+            } else {
+                find(runs, suite, &key[1..])
+            };
+            if let Some(run) = run {
                 v.series.push(line(
                     label.into(),
                     run.against_t_star("u_surf_star"),
@@ -637,12 +649,14 @@ fn packing_panels(suffix: &str, members: &[(String, &Run)]) -> Vec<Panel> {
     vec![a, b]
 }
 
-/// I_b of (3.6) at the end of a run.
+/// I_b of (3.6) at the end of a run, with the bed height at the tilt by
+/// the half-maximum surface (`h_bed_initial`): the paper's h0 (the highest
+/// cell with φ > 0.55) leaves out the top third of a φ0 = 0.555 bed.
 fn bulk_viscous_number(run: &Run) -> f64 {
     let c = &run.case;
     let p = &c.physics;
     let u = run.num("u_surf_final").abs();
-    let h0 = run.num("h0");
+    let h0 = run.num("h_bed_initial");
     2.0 * p.nu_f * p.rho_f * u
         / ((p.rho_s - p.rho_f)
             * p.gravity
@@ -684,12 +698,33 @@ fn rmse(run: &Run, phi0: f64) -> Option<(f64, f64)> {
     (n > 0.0).then(|| ((sum / n).sqrt(), (sum / n).sqrt() / (mean / n)))
 }
 
+/// Time after the tilt from which the pore-pressure minimum is that of
+/// dilatancy: the bed's elastic swelling at the tilt (docs/MODEL.md §6)
+/// gives a suction of its own within the first tenths of a second.
+const AFTER_TILT: f64 = 1.0;
+
+/// The lowest basal pore pressure after [`AFTER_TILT`], and when.
+fn min_after_tilt(run: &Run) -> (f64, f64) {
+    let (t, p) = (run.series.col("t"), run.series.col("p_bottom"));
+    t.iter()
+        .zip(p)
+        .filter(|(t, p)| **t > AFTER_TILT && p.is_finite())
+        .fold((f64::NAN, f64::NAN), |(pm, tm), (t, p)| {
+            if pm.is_nan() || *p < pm {
+                (*p, *t)
+            } else {
+                (pm, tm)
+            }
+        })
+}
+
 /// The beds with their own mesh and time-step study (fine.toml,
 /// tight.toml): (rheology preset, φ0).
-const STUDIED: [(&str, f64); 3] = [
+const STUDIED: [(&str, f64); 4] = [
     ("montella2021", 0.562),
     ("montella2021", 0.592),
     ("chevremont2019", 0.562),
+    ("chevremont2019", 0.592),
 ];
 
 /// The suite file of the 25° runs of a rheology.
@@ -794,7 +829,7 @@ closures accept, and the same bound is kept here); θ = 24°–32° in steps of 
 figure 12 (the present rheology yields at 23.0°); 600 s after the tilt for every \
 transient (the experiments last about 150 s loose and 514 s dense); the steady state of \
 table 4 as the loosest bed (φ0 = 0.562, which reaches it first) after 3000 s; the \
-numerical error from 1000 cells and a tolerance of 1e-5 (fine.toml, tight.toml).";
+numerical study of fine.toml and tight.toml.";
 
 fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool) -> String {
     let mut r = String::new();
@@ -822,7 +857,7 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
         .filter(|x| matches!(x.status, Status::Failed(_)))
         .collect();
     if !failed.is_empty() {
-        w!("**Failed runs** (their rows and curves are missing):\n");
+        w!("**Failed runs** (left out of the figures and tables):\n");
         for f in failed {
             if let Status::Failed(m) = &f.status {
                 w!("- `{}`: {m}", f.name);
@@ -831,12 +866,29 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
         w!();
     }
     w!("## How to read the numbers\n");
+    let study = if quick {
+        "250 cells (quick mode's default is 125) and at a local-error tolerance of 3e-5 (the \
+         default is 1e-4)"
+    } else {
+        "1000 cells (the default is 250) and at a local-error tolerance of 1e-5 (the default is \
+         1e-4)"
+    };
     w!(
-        "Each number of ours carries ± its numerical error: the larger of its differences to the \
-         same case on 1000 cells (the default is 250) and at a local-error tolerance of 1e-5 (the \
-         default is 1e-4). The studied beds are φ0 = 0.562 and 0.592 with the present rheology and \
-         φ0 = 0.562 with the Chèvremont rheology; another bed gets the relative error of the studied \
-         bed of its rheology nearest in φ0 (marked †). Where the paper is silent we chose: {CHOICES}\n"
+        "Each number of ours in the tables of figures 2 and 6 and of table 4 carries ± its \
+         numerical error: the larger of its differences to the same case on {study}. The studied \
+         beds are φ0 = 0.562 and 0.592 with each rheology; φ0 = 0.578 and 0.583 get the relative \
+         error of the studied bed of their rheology nearest in φ0 (marked †), and the figure-12 \
+         pressures that of the 25° dense bed: estimates, not measurements. A time read on the \
+         output rows (every {} s) is uncertain by at least half a row. φ̄, Ī_v, I_b and the RMSE \
+         carry no error bar. Where the paper is silent we chose: {CHOICES}{}\n",
+        runs.values()
+            .next()
+            .map_or(f64::NAN, |x| x.case.time.sample_interval),
+        if quick {
+            " (Quick mode: the transients run to 200 s.)"
+        } else {
+            ""
+        }
     );
     let time_scale = runs
         .values()
@@ -868,8 +920,7 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
             "differs by more than 10 % but within our numerical error: run finer".to_string()
         } else {
             format!(
-                "differs by {:+.0} %: ours is the steady state of this column (within 1 % of its \
-                 closed form); the paper's comes from SedFoam's run at its tutorial time step",
+                "differs by {:+.0} %, beyond our error: see below",
                 100.0 * diff
             )
         };
@@ -886,25 +937,43 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
             100.0 * diff
         );
     }
-    w!(
-        "\nOurs: v* of the loosest bed {} s after the tilt; its error is that of the same bed's \
-         v*(600 s), applied relatively. The closed form is the uniform layer of docs/MODEL.md §8 \
-         with this case's closures; the column's steady state adds the top wall's Couette stress \
-         and the φ_pl clip. SedFoam's own run of the loose bed (data/sedfoam_runs/) reaches \
-         v* = 0.0136 at 1400 s, its closed form gives ≈ 0.0118, the paper reports 0.0123: ours \
-         lands on the steady state of the model, and the paper's value on SedFoam's run, whose \
-         time step is not converged (figure `sedfoam_comparison`).\n",
-        find(runs, "table4", &[("preset", Text("montella2021"))])
-            .map_or(f64::NAN, |x| x.num("t_final"))
-    );
+    if let Some(run) = find(runs, "table4", &[("preset", Text("montella2021"))]) {
+        let ours = v_end(run);
+        let (closed, column) = (
+            run.num("steady_u_surf_star"),
+            run.num("steady_u_surf_star_column"),
+        );
+        let sedfoam = Table::parse(SEDFOAM_SUMMARY);
+        let loose = sedfoam
+            .col("phi0")
+            .iter()
+            .position(|p| (p - 0.562).abs() < 0.001);
+        let at = |c: &str| loose.map_or(f64::NAN, |k| sedfoam.col(c)[k]);
+        w!(
+            "\nOurs: v* of the loosest bed {} s after the tilt, {:+.2} % from the closed form of \
+             the uniform layer (docs/MODEL.md §8, this case's closures) and {:+.2} % from the \
+             steady state of this column (which adds the top wall's Couette stress and the φ_pl \
+             clip); that gap is larger than our error bar and its source is not isolated. The \
+             error bar is that of the same bed's v* at the end of its transient run, applied \
+             relatively. SedFoam's own run of this bed at its tutorial time step \
+             (data/sedfoam_runs/) has v* = {:.5} at {:.0} s after the tilt. The paper's 0.0123 is \
+             neither that nor the closed form (0.0118 with SedFoam's closures), and the paper does \
+             not say how it was obtained.\n",
+            run.num("t_final"),
+            100.0 * (ours / closed - 1.0),
+            100.0 * (ours / column - 1.0),
+            at("us_end"),
+            at("aval_sim_s")
+        );
+    }
     // RMSE.
     w!("## Table 4: RMSE of the surface velocity against the experiments\n");
     w!(
         "Definition (ours; the paper does not state its own): the root mean square of \
-         u_surf − u_exp over the experiment's points (every digitised point between the tilt and \
-         the end of the record, all within our 600 s), our u_surf interpolated linearly in time \
-         to each point; in mm/s, and relative to the mean of u_exp over the same points. The \
-         experiment of φ0 = 0.584 stands for φ0 = 0.583.\n"
+         u_surf − u_exp over the experiment's points (every digitised point from the tilt to the \
+         end of the record or of our run, whichever comes first), our u_surf interpolated \
+         linearly in time to each point; in mm/s, and relative to the mean of u_exp over the \
+         same points. The experiment of φ0 = 0.584 stands for φ0 = 0.583.\n"
     );
     w!("| rheology | φ0 = 0.562 | φ0 = 0.583 | φ0 = 0.592 |");
     w!("|---|---|---|---|");
@@ -928,10 +997,27 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
             paper.replace(", ", " | ")
         );
     }
+    let ratio: Vec<String> = [0.562, 0.583, 0.592]
+        .iter()
+        .filter_map(|phi0| {
+            let r = |preset| {
+                find(runs, suite_of(preset), &[("phi0", Num(*phi0))]).and_then(|x| rmse(x, *phi0))
+            };
+            Some(format!(
+                "{:.1}",
+                r("chevremont2019")?.0 / r("montella2021")?.0
+            ))
+        })
+        .collect();
     w!(
         "\nThe paper's numbers cannot be compared with ours without its definition (they are \
-         neither mm/s nor v* nor a percentage of ours). What does compare: with both definitions \
-         the Chèvremont rheology is far from the experiments and the present one close to them.\n"
+         neither mm/s nor v* nor a percentage of ours), and their order over φ0 is not ours. \
+         What both show is that the Chèvremont rheology is much further from the experiments \
+         than the present one: ours by a factor {} at φ0 = 0.562, 0.583, 0.592. The present \
+         rheology's RMSE is still of the order of the velocity itself for the loosest bed (its \
+         surge overshoots the experiment's) and the densest (it creeps earlier than the \
+         experiment's).\n",
+        ratio.join(", ")
     );
     // Figures 2 and 6.
     w!("## Figures 2 and 6: extremes, and the trigger of the dense beds\n");
@@ -939,37 +1025,52 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
         "Trigger time (our definition): the first time the surface velocity reaches half of the \
          closed-form steady velocity of the case (v*∞ = {:.4} present, {:.4} Chèvremont), \
          interpolated between output samples; for the experiments, half of their v*∞ = 0.0120 \
-         (∞: not reached within the record). Times in s after the tilt; pressures in Pa.\n",
+         (∞: not reached within the record). Times in s after the tilt; pressures in Pa. The \
+         lowest pressure overall is, for most beds, the suction of the bed's elastic swelling at \
+         the tilt, in its first tenths of a second. The lowest after {AFTER_TILT} s leaves that \
+         transient out: where it falls on the first row after {AFTER_TILT} s, the pressure only \
+         recovers from the transient; a later one (the densest bed's) is the suction of \
+         dilatancy.\n",
         find(runs, "fig2", &[("phi0", Num(0.562))])
             .map_or(f64::NAN, |x| x.num("steady_u_surf_star")),
         find(runs, "fig6", &[("phi0", Num(0.562))])
             .map_or(f64::NAN, |x| x.num("steady_u_surf_star"))
     );
     w!(
-        "| rheology | φ0 | max v* | at t | v* at the end | max p | at t | min p | at t | trigger t | experiment's trigger t |"
+        "| rheology | φ0 | max v* | at t | v* at the end | max p | at t | min p | at t | min p after {AFTER_TILT} s | at t | trigger t | experiment's trigger t |"
     );
-    w!("|---|---|---|---|---|---|---|---|---|---|---|");
+    w!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for preset in ["montella2021", "chevremont2019"] {
         for phi0 in [0.562, 0.578, 0.583, 0.592] {
             let Some(run) = find(runs, suite_of(preset), &[("phi0", Num(phi0))]) else {
                 continue;
             };
             let mut borrowed = false;
-            let mut show = |f: &dyn Fn(&Run) -> f64, digits: usize| {
-                let (e, near) = numerical_error(runs, preset, phi0, f);
+            let half_row = 0.5 * run.case.time.sample_interval;
+            let mut show = |f: &dyn Fn(&Run) -> f64, digits: usize, is_row_time: bool| {
+                let (mut e, near) = numerical_error(runs, preset, phi0, f);
                 borrowed |= near.is_some();
+                if is_row_time {
+                    e = e.max(half_row);
+                }
                 with_error(f(run), e, digits)
             };
             let exp_phi = experiment(phi0).map(|e| e.phi0);
             let cells = [
-                show(&|x| x.num("u_surf_star_max"), 5),
-                show(&|x| x.num("t_u_surf_max"), 1),
-                show(&|x| x.num("u_surf_star_final"), 5),
-                show(&|x| x.num("p_bottom_max"), 2),
-                show(&|x| x.num("t_p_bottom_max"), 1),
-                show(&|x| x.num("p_bottom_min"), 2),
-                show(&|x| x.num("t_p_bottom_min"), 1),
-                show(&trigger_time, 1),
+                show(&|x| x.num("u_surf_star_max"), 5, false),
+                show(&|x| x.num("t_u_surf_max"), 1, true),
+                show(&|x| x.num("u_surf_star_final"), 5, false),
+                show(&|x| x.num("p_bottom_max"), 2, false),
+                show(&|x| x.num("t_p_bottom_max"), 1, true),
+                show(&|x| x.num("p_bottom_min"), 2, false),
+                show(&|x| x.num("t_p_bottom_min"), 1, true),
+                show(&|x| min_after_tilt(x).0, 2, false),
+                show(&|x| min_after_tilt(x).1, 1, true),
+                if trigger_time(run).is_nan() {
+                    format!("> {} (not reached)", run.num("t_final"))
+                } else {
+                    show(&trigger_time, 1, false)
+                },
             ];
             let exp_trigger = experiment_trigger(phi0, time_scale);
             w!(
@@ -1002,21 +1103,28 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
             .last()
             .copied()
             .unwrap_or(f64::NAN);
+        let iv = steady
+            .series
+            .col("iv_mean")
+            .last()
+            .copied()
+            .unwrap_or(f64::NAN);
         w!(
-            "**Figure 6 differs from the paper's account.** The paper describes the loose bed \
-             with the Chèvremont rheology as surging at once with a velocity overshoot, with pore \
-             pressure peaks about twice those of §3.1. Ours (φ0 = 0.562) never builds a positive \
-             pore pressure (max p = {:.2} Pa; min {:.2} Pa at {:.1} s) and has no overshoot (its \
-             largest v* is at the end). The reason we found: with μs = {} far below tan θ = {:.3} \
-             the bed shears at once, and the packing of this rheology's flowing state (steady \
-             φ̄ = {phi:.4}, eq. (2.14) at the steady Ī_v) lies below 0.562, so the bed dilates \
-             instead of compacting. Whether the paper's run differs in a setting (its settled \
-             start, its time step) is not established: the cause of the difference is open.\n",
+            "**Figure 6 differs from the paper's account, for a reason we have not found.** The \
+             paper describes the loose bed with the Chèvremont rheology as surging at once with a \
+             velocity overshoot, with pore-pressure peaks about twice those of §3.1. Ours \
+             (φ0 = 0.562) never builds a positive pore pressure (max p = {:.2} Pa; min {:.2} Pa at \
+             {:.2} s) and has no overshoot (its largest v* is at the end). What our run does: with \
+             μs = {} far below tan θ = {:.3} the bed shears at once, and its flowing state is \
+             looser than 0.562 (steady φ̄ = {phi:.4}; eq. (2.14) at the steady Ī_v gives {:.4}), so \
+             it dilates from the start instead of compacting. Whether the paper's run differs in a \
+             setting (its settled start, its time step, its closures) is not established.\n",
             loose.num("p_bottom_max"),
             loose.num("p_bottom_min"),
             loose.num("t_p_bottom_min"),
             r6.mu_s,
-            loose.case.physics.slope_deg.to_radians().tan()
+            loose.case.physics.slope_deg.to_radians().tan(),
+            r6.phi_c / (1.0 + iv.sqrt())
         );
     }
     // (2.14).
@@ -1066,13 +1174,13 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
     // Figure 12.
     w!("## Figure 12: pore-pressure minimum with eq. (3.5), and I_b, against the slope\n");
     w!(
-        "| θ | min p, φ0 = 0.555 | φ0 = 0.580 | φ0 = 0.590 | (3.5), φ0 = 0.585, δ = 0 | (3.5), φ0 = 0.592, δ = 0.028 | I_b, φ0 = 0.555 | φ0 = 0.580 | φ0 = 0.590 |"
+        "| θ | min p after 1 s, φ0 = 0.555 | φ0 = 0.580 | φ0 = 0.590 | (3.5), φ0 = 0.585, δ = 0 | (3.5), φ0 = 0.592, δ = 0.028 | I_b, φ0 = 0.555 | φ0 = 0.580 | φ0 = 0.590 |"
     );
     w!("|---|---|---|---|---|---|---|---|---|");
-    let (p_err, _) = numerical_error(runs, "montella2021", 0.592, &|x| x.num("p_bottom_min"));
+    let (p_err, _) = numerical_error(runs, "montella2021", 0.592, &|x| min_after_tilt(x).0);
     let p_rel = p_err
         / find(runs, "fig2", &[("phi0", Num(0.592))])
-            .map_or(f64::NAN, |x| x.num("p_bottom_min"))
+            .map_or(f64::NAN, |x| min_after_tilt(x).0)
             .abs();
     let material = runs
         .iter()
@@ -1088,7 +1196,7 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
         };
         let p = |phi0: f64| {
             at(phi0).map_or("–".into(), |x| {
-                let p = x.num("p_bottom_min");
+                let p = min_after_tilt(x).0;
                 with_error(p, (p * p_rel).abs(), 2)
             })
         };
@@ -1113,12 +1221,18 @@ fn report_text(runs: &BTreeMap<String, Run>, results: &[JobResult], quick: bool)
         );
     }
     w!(
-        "\nPressures in Pa; ± is the relative numerical error of the dense figure-2 bed's \
-         minimum. (3.5) is drawn at equality, with the paper's sign convention for a drop \
-         (docs/MODEL.md §7): the drop a dense bed needs to hold where tan θ > μs + δ; a positive \
-         value means no drop is needed. I_b (3.6) from the surface velocity and h0 at the end of \
-         the run. The experimental points of the paper's figure 12 (Pailha & Pouliquen 2009) are \
-         not in the repository.\n"
+        "\nPressures in Pa, the lowest after {AFTER_TILT} s (positive: the bed compacts and the \
+         pressure never falls below the fluid's after the tilt's transient); ± is the \
+         relative numerical error of the 25° dense bed's, applied to each (an estimate). (3.5) \
+         is the paper's printed bound with its sign turned to a drop, \
+         p = p̃ cos θ (1 − tan θ/(μs + δ)), p̃ = φ0 Δρ |g| h0 cos θ, h0 = M/φ0, at equality: the \
+         suction a dense bed needs to hold where tan θ > μs + δ (a positive value: none needed). \
+         The Coulomb balance it comes from has one factor cos θ less (docs/MODEL.md §7). I_b \
+         (3.6) from the surface velocity at the end of the run and the bed height at the tilt by \
+         the half-maximum surface (`h_bed_initial`): the paper's h0 (the highest cell with \
+         φ > 0.55) leaves out the top third of the φ0 = 0.555 beds, whose upper part is looser \
+         than 0.55. The experimental points of the paper's figure 12 (Pailha & Pouliquen 2009) \
+         are not in the repository.\n"
     );
     w!("## Figures\n");
     for (f, what) in [

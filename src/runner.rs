@@ -61,6 +61,16 @@ pub fn is_complete(dir: &Path, case: &Case) -> bool {
         && dir.join("profiles.csv").is_file()
 }
 
+/// The `summary.json` of a job's directory, if it was written by this
+/// build for the job's case (a summary left by another build or another
+/// case, e.g. where a run could not start, is not the job's).
+pub fn summary_of(job: &Job) -> Option<serde_json::Value> {
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job.dir.join("summary.json")).ok()?).ok()?;
+    let resolved = std::fs::read_to_string(job.dir.join("case.resolved.toml")).ok()?;
+    (s["version"] == CHECKPOINT_VERSION && resolved == resolved_text(&job.case)).then_some(s)
+}
+
 /// Whether `dir` holds an unfinished checkpoint of `case` from this build.
 fn is_resumable(dir: &Path, case: &Case) -> bool {
     let cp = std::fs::read_to_string(dir.join(CHECKPOINT_FILE))
@@ -72,7 +82,20 @@ fn is_resumable(dir: &Path, case: &Case) -> bool {
         && cp["case"].as_str() == Some(case.to_toml().as_str())
 }
 
+/// Runs one job; a panic in it is its failure, not the set's.
 fn run_one(job: &Job, interrupt: &Arc<AtomicBool>) -> Status {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_guarded(job, interrupt)))
+        .unwrap_or_else(|panic| {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown".into());
+            Status::Failed(format!("the run panicked: {what}"))
+        })
+}
+
+fn run_guarded(job: &Job, interrupt: &Arc<AtomicBool>) -> Status {
     if is_complete(&job.dir, &job.case) {
         return Status::Unchanged;
     }
@@ -115,6 +138,7 @@ pub fn run_all(
                 .progress_chars("=> "),
         );
         bar.set_prefix("runs");
+        bar.enable_steady_tick(std::time::Duration::from_secs(1));
         bar
     });
     let cost = |j: &Job| j.case.mesh.cells_y as f64 * j.case.time.end;

@@ -182,6 +182,10 @@ pub fn decimal(v: f64) -> f64 {
     format!("{v:.11e}").parse().unwrap_or(v)
 }
 
+/// Below this fraction of the half-maximum bed height h_bed(0), the
+/// paper's h0 misses part of the bed, and the run warns.
+const PAPER_H0_SHORT: f64 = 0.9;
+
 impl Simulation {
     pub fn new(case: Case) -> Simulation {
         let closures = case.closures();
@@ -443,6 +447,20 @@ impl Simulation {
                         self.case.bed.phi_top
                     );
                     self.warn(observer, &mut run, "h0", msg);
+                }
+                if let (Some(h0), Some(h)) = (run.initial.h0, run.initial.h_bed)
+                    && h0 < PAPER_H0_SHORT * h
+                {
+                    let msg = format!(
+                        "the paper's h0 = {:.3} mm (the highest cell with φ > bed.phi_top = {}) \
+                         is {:.0} % of the bed's height h_bed(0) = {:.3} mm: the bed's upper part \
+                         is looser than φ_top, so φ0 and p* describe its lower part only",
+                        h0 * 1e3,
+                        self.case.bed.phi_top,
+                        100.0 * h0 / h,
+                        h * 1e3
+                    );
+                    self.warn(observer, &mut run, "h0 short", msg);
                 }
                 (stepper, run)
             }

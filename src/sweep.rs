@@ -110,7 +110,9 @@ impl Sweep {
         Ok(s)
     }
 
-    fn check(&self) -> Result<(), String> {
+    /// Checks the sweep: keys varied once, non-empty lists, equal lengths
+    /// for a zip, no two points with one name.
+    pub fn check(&self) -> Result<(), String> {
         if self.axes.is_empty() {
             return Err("the sweep varies no key".into());
         }
@@ -131,6 +133,15 @@ impl Sweep {
                     values.len()
                 ));
             }
+        }
+        let names: Vec<String> = self.points().into_iter().map(|p| p.name).collect();
+        if let Some(name) = names
+            .iter()
+            .find(|n| names.iter().filter(|m| m == n).count() > 1)
+        {
+            return Err(format!(
+                "two points of the sweep are both `{name}`: a value repeats in a list"
+            ));
         }
         Ok(())
     }
@@ -227,12 +238,9 @@ const TIMING_FIELDS: [&str; 1] = ["wall_seconds"];
 pub fn table_csv(sweep: &Sweep, jobs: &[(Point, Job)], results: &[JobResult]) -> Vec<u8> {
     let summaries: Vec<Option<serde_json::Map<String, serde_json::Value>>> = jobs
         .iter()
-        .map(|(_, job)| {
-            let text = std::fs::read_to_string(job.dir.join("summary.json")).ok()?;
-            match serde_json::from_str(&text).ok()? {
-                serde_json::Value::Object(m) => Some(m),
-                _ => None,
-            }
+        .map(|(_, job)| match crate::runner::summary_of(job)? {
+            serde_json::Value::Object(m) => Some(m),
+            _ => None,
         })
         .collect();
     let mut keys: BTreeSet<&str> = BTreeSet::new();
@@ -309,10 +317,32 @@ pub fn split_case(src: &str) -> Result<(String, Option<Sweep>), String> {
         return Err("`sweep` must be a table ([sweep])".into());
     };
     let sweep = Sweep::from_table(sweep)?;
-    Ok((
-        toml::to_string(&table).expect("a table serialises"),
-        Some(sweep),
-    ))
+    // The base keeps the file's lines (so errors name the user's line
+    // numbers) where the [sweep] table can be blanked out as text.
+    let base = blank_sweep_table(src)
+        .filter(|b| b.parse::<toml::Table>().ok().as_ref() == Some(&table))
+        .unwrap_or_else(|| toml::to_string(&table).expect("a table serialises"));
+    Ok((base, Some(sweep)))
+}
+
+/// `src` with the lines of its `[sweep]` table (header to the next table
+/// header) made empty, if it has one such header.
+fn blank_sweep_table(src: &str) -> Option<String> {
+    let lines: Vec<&str> = src.lines().collect();
+    let header = |l: &str| l.trim_start().starts_with('[');
+    let start = lines.iter().position(|l| {
+        let t = l.trim();
+        t == "[sweep]" || (t.starts_with("[sweep]") && t[7..].trim_start().starts_with('#'))
+    })?;
+    let end = (start + 1..lines.len())
+        .find(|&k| header(lines[k]))
+        .unwrap_or(lines.len());
+    let kept: Vec<&str> = lines
+        .iter()
+        .enumerate()
+        .map(|(k, l)| if (start..end).contains(&k) { "" } else { l })
+        .collect();
+    Some(kept.join("\n") + "\n")
 }
 
 #[cfg(test)]
@@ -371,6 +401,13 @@ mod tests {
         );
         assert_eq!(points[1].name, "closures=sedfoam@k1=4.0");
         assert!(split_case("[sweep]\nmode = \"all\"\n").is_err());
+        // Keys in the file's order; the base keeps the file's lines.
+        let src = "[sweep]\n\"physics.slope_deg\" = [25.0, 28.0]\n\"bed.phi0\" = [0.58]\n[bed]\nphi0 = 0.58\n";
+        let (base, sweep) = split_case(src).unwrap();
+        assert_eq!(sweep.unwrap().points()[0].name, "slope_deg=25.0@phi0=0.58");
+        assert_eq!(base.lines().nth(4), Some("phi0 = 0.58"));
+        let dup = Sweep::from_args(&["physics.slope_deg=25,25".into()], false);
+        assert!(dup.unwrap_err().contains("repeats"));
         assert!(split_case("[sweep]\n\"a.b\" = 3\n").is_err());
     }
 }

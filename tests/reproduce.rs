@@ -101,6 +101,35 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
         if name == "figure12a" {
             assert!(labels.iter().any(|l| l.starts_with("(3.5)")), "{labels:?}");
         }
+        // Every curve the code meant to draw is there: the runs of each
+        // figure (e.g. ours on 250 and 1000 cells and SedFoam's two).
+        let least = match name.as_str() {
+            "figure2" | "figure6" => 8,
+            "figure7" => 10,
+            "figure8" | "figure9" => 8,
+            "sedfoam_comparison" => 6,
+            "figure12a" => 5,
+            "figure12b" | "figure5" => 3,
+            _ => 1,
+        };
+        assert!(fig.panels[0].series.len() >= least, "{name}: {labels:?}");
+        // The SVG holds a polyline per drawn line.
+        let lines: usize = fig
+            .panels
+            .iter()
+            .flat_map(|p| &p.series)
+            .filter(|s| s.mark != Mark::Points)
+            .count();
+        let svg = std::fs::read_to_string(dir.path().join(format!("{name}.svg"))).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        let polylines = doc
+            .descendants()
+            .filter(|n| n.tag_name().name() == "polyline")
+            .count();
+        assert!(
+            polylines >= lines,
+            "{name}: {polylines} polylines for {lines} lines"
+        );
     }
     assert_eq!(done.figures.len(), 2 * expected.len());
     for f in &done.figures {
@@ -112,6 +141,11 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
         let cells = row(&report, label);
         assert_eq!(cells.len(), 8, "{cells:?}");
         assert!(cells[1].contains(" ± "), "{cells:?}: ours with its error");
+        for c in &cells[1..6] {
+            if *c != "–" {
+                assert!(number(c).is_finite(), "{cells:?}");
+            }
+        }
     }
     for label in [
         "present, ours",
@@ -129,7 +163,18 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
                 .lines()
                 .find(|l| l.starts_with(&format!("| {rheology} | {phi0}")))
                 .unwrap_or_else(|| panic!("no row for {rheology}, {phi0}"));
-            assert_eq!(line.trim_matches('|').split(" | ").count(), 11, "{line}");
+            let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
+            assert_eq!(cells.len(), 13, "{line}");
+            // Every number of ours is a number (a trigger time may be "not
+            // reached by" the end, the experiment's "∞").
+            for c in &cells[2..11] {
+                assert!(number(c).is_finite(), "{line}: `{c}`");
+            }
+            let trigger = cells[11];
+            assert!(
+                trigger.starts_with("> ") || number(trigger).is_finite(),
+                "{line}"
+            );
         }
     }
     for label in [
@@ -138,12 +183,18 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
         "figure 10, θ = 28°, φ0 = 0.580",
         "figure 10, θ = 30°, φ0 = 0.580",
     ] {
-        assert_eq!(row(&report, label).len(), 5);
+        let cells = row(&report, label);
+        assert_eq!(cells.len(), 5);
+        for c in &cells[1..4] {
+            assert!(number(c).is_finite(), "{cells:?}");
+        }
     }
     for slope in ["24°", "26°", "28°", "30°", "32°"] {
         let cells = row(&report, slope);
         assert_eq!(cells.len(), 9, "{cells:?}");
-        assert!(!cells.contains(&"–"), "{cells:?}");
+        for c in &cells[1..] {
+            assert!(number(c).is_finite(), "{cells:?}");
+        }
     }
     for (name, _) in &done.drawn {
         assert!(

@@ -139,8 +139,8 @@ fn a_sweep_table_in_the_case_file_runs_and_run_points_to_sweep() {
     let f = file.display().to_string();
     let (code, stdout, stderr) = dilatant(&sweep_args(&[&f]), dir.path());
     assert_eq!(code, 0, "{stdout}{stderr}");
-    // The default directory: runs/<case name>.
-    let (_, table) = rows(&dir.path().join("runs/k/sweep.csv"));
+    // The default directory: runs/<case name>.sweep.
+    let (_, table) = rows(&dir.path().join("runs/k.sweep/sweep.csv"));
     assert_eq!(table.len(), 2);
     assert_eq!(table[0][0], "k1=0.04");
     let (code, _, stderr) = dilatant(&["run", &f], dir.path());
