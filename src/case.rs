@@ -269,15 +269,34 @@ impl Default for Bed {
     }
 }
 
+/// The ends of the grid in x (`mesh.x_boundary`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum XBoundary {
+    /// Periodic in x: the infinite slope (the 1-D column is one such cell).
+    #[default]
+    Periodic,
+    /// No-slip walls at both ends: a closed box (paper §3.5).
+    Walls,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MeshCase {
-    /// Cells across the column.
+    /// Cells across the column (bed-normal, y).
     pub cells_y: usize,
     /// Column height h1 \[m\].
     pub height: f64,
     /// Ratio of the top cell height to the bottom one (1 = uniform).
     pub grading: f64,
+    /// Cells along the slope (x); 1 with periodic ends is the 1-D column.
+    pub cells_x: usize,
+    /// Length of the grid along the slope \[m\].
+    pub length: f64,
+    /// The ends in x: `"periodic"` or `"walls"`.
+    pub x_boundary: XBoundary,
+    /// Ratio of the middle x-cell to the end ones (fine near both ends).
+    pub grading_x: f64,
 }
 
 impl Default for MeshCase {
@@ -286,7 +305,18 @@ impl Default for MeshCase {
             cells_y: 250,
             height: 0.03,
             grading: 1.0,
+            cells_x: 1,
+            length: COLUMN_WIDTH,
+            x_boundary: XBoundary::Periodic,
+            grading_x: 1.0,
         }
+    }
+}
+
+impl MeshCase {
+    /// Whether the grid is the 1-D column (one periodic x-cell).
+    pub fn is_column(&self) -> bool {
+        self.cells_x == 1 && self.x_boundary == XBoundary::Periodic
     }
 }
 
@@ -357,6 +387,10 @@ pub const DEFAULT_PHI0: f64 = 0.592;
 
 /// Width of the periodic column \[m\] (any value: nothing varies along x).
 pub const COLUMN_WIDTH: f64 = 3e-4;
+
+/// Largest grid accepted (cells): ~8 unknowns a cell and a sparse LU of
+/// the box must fit in memory.
+pub const MAX_CELLS: usize = 2_000_000;
 
 /// Smallest number of cells across the initial bed.
 pub const MIN_BED_CELLS: f64 = 10.0;
@@ -498,14 +532,22 @@ impl Case {
         toml::to_string(self).expect("a case always serialises")
     }
 
-    /// The grid of the case: a single periodic column.
+    /// The grid of the case: the 1-D column, or a box of `mesh.cells_x`
+    /// columns over `mesh.length`.
     pub fn grid(&self) -> Grid {
-        Grid::column(
-            self.mesh.cells_y,
-            self.mesh.height,
-            self.mesh.grading,
-            COLUMN_WIDTH,
-        )
+        let m = &self.mesh;
+        if m.is_column() {
+            return Grid::column(m.cells_y, m.height, m.grading, m.length);
+        }
+        Grid {
+            x: crate::mesh::Axis::graded_both_ends(
+                m.cells_x,
+                m.length,
+                m.grading_x,
+                m.x_boundary == XBoundary::Periodic,
+            ),
+            y: crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false),
+        }
     }
 
     /// The closure model of this case.
@@ -713,6 +755,36 @@ impl Case {
         check(real("mesh.height", m.height, 1e-4, 10.0), &[]);
         check(open_range("mesh.grading", m.grading, 0.1, 10.0), &[]);
         check(integer("mesh.cells_y", m.cells_y, 1, 100_000), &[]);
+        check(integer("mesh.cells_x", m.cells_x, 1, 100_000), &[]);
+        check(real("mesh.length", m.length, 1e-5, 100.0), &[]);
+        check(open_range("mesh.grading_x", m.grading_x, 0.1, 10.0), &[]);
+        if m.x_boundary == XBoundary::Walls && m.cells_x < 2 {
+            check(
+                Err((
+                    "mesh.cells_x".into(),
+                    format!(
+                        "{} is too few for mesh.x_boundary = \"walls\": a closed box needs at \
+                         least 2 cells along the slope",
+                        m.cells_x
+                    ),
+                )),
+                &["mesh.x_boundary"],
+            );
+        }
+        if m.cells_x.saturating_mul(m.cells_y) > MAX_CELLS {
+            check(
+                Err((
+                    "mesh.cells_x".into(),
+                    format!(
+                        "{} × mesh.cells_y = {} is {} cells, more than {MAX_CELLS}",
+                        m.cells_x,
+                        m.cells_y,
+                        m.cells_x.saturating_mul(m.cells_y)
+                    ),
+                )),
+                &["mesh.cells_y"],
+            );
+        }
         let geometry_ok = integer("", m.cells_y, 1, 100_000).is_ok()
             && real("", m.height, 1e-4, 10.0).is_ok()
             && open_range("", m.grading, 0.1, 10.0).is_ok();

@@ -56,6 +56,32 @@ impl Axis {
         Axis::from_faces(faces, periodic)
     }
 
+    /// `n` cells over `[0, length]`, fine at both ends and coarse in the
+    /// middle: widths in geometric progression with the distance to the
+    /// nearer end, the middle cell `ratio` times the end ones (a box with
+    /// walls at both ends). `ratio = 1` is uniform; the axis is symmetric.
+    pub fn graded_both_ends(n: usize, length: f64, ratio: f64, periodic: bool) -> Axis {
+        assert!(n > 0 && length > 0.0 && ratio > 0.0);
+        let depth = |k: usize| k.min(n - 1 - k);
+        let deepest = depth(n / 2);
+        let q = if deepest == 0 {
+            1.0
+        } else {
+            ratio.powf(1.0 / deepest as f64)
+        };
+        let widths: Vec<f64> = (0..n).map(|k| q.powi(depth(k) as i32)).collect();
+        let total: f64 = widths.iter().sum();
+        let mut faces = Vec::with_capacity(n + 1);
+        faces.push(0.0);
+        let mut acc = 0.0;
+        for w in &widths {
+            acc += w;
+            faces.push(length * acc / total);
+        }
+        faces[n] = length;
+        Axis::from_faces(faces, periodic)
+    }
+
     /// An axis from increasing face coordinates.
     pub fn from_faces(faces: Vec<f64>, periodic: bool) -> Axis {
         assert!(faces.len() >= 2);
@@ -202,6 +228,14 @@ impl Grid {
         }
     }
 
+    /// The single periodic column with the y axis of this grid.
+    pub fn column_of(&self, width: f64) -> Grid {
+        Grid {
+            x: Axis::uniform(1, width, true),
+            y: self.y.clone(),
+        }
+    }
+
     pub fn nx(&self) -> usize {
         self.x.n()
     }
@@ -237,6 +271,22 @@ mod tests {
         assert!((r - 4.0).abs() < 1e-9, "{r}");
         let total: f64 = (0..50).map(|c| a.width(c)).sum();
         assert!((total - 0.03).abs() < 1e-15);
+    }
+
+    #[test]
+    fn an_axis_graded_at_both_ends_is_symmetric() {
+        for (n, ratio) in [(9, 4.0), (10, 4.0), (2, 3.0), (1, 2.0)] {
+            let a = Axis::graded_both_ends(n, 1.0, ratio, false);
+            assert!((a.length() - 1.0).abs() < 1e-15);
+            for k in 0..n {
+                let (w, m) = (a.width(k), a.width(n - 1 - k));
+                assert!((w - m).abs() < 1e-14, "{n} {k}: {w} {m}");
+            }
+            if n > 2 {
+                let r = a.width(n / 2) / a.width(0);
+                assert!((r - ratio).abs() < 1e-9, "{n}: {r}");
+            }
+        }
     }
 
     #[test]

@@ -68,6 +68,21 @@ pub struct Numerics {
     /// factored at every iteration. Single columns only.
     pub reuse_clear_fluid: bool,
 
+    // Linear solver (§12).
+    /// How the Newton systems are solved: `"auto"` (the block-banded LU on
+    /// a single column, a sparse LU per solve on any other grid),
+    /// `"direct"` (a sparse LU per solve on any grid, the column included:
+    /// the general path), `"krylov"` (GMRES preconditioned by the sparse
+    /// LU factors of an earlier Jacobian, refactoring when it does not
+    /// converge) or `"columns"` (GMRES preconditioned by exact solves of
+    /// the x-columns); the two Krylov paths are experimental (§12).
+    pub linear: Linear,
+    /// GMRES stops when the row-scaled residual is below this fraction of
+    /// the row-scaled right-hand side.
+    pub krylov_tolerance: f64,
+    /// GMRES iterations before the current Jacobian is factored instead.
+    pub krylov_max_iter: usize,
+
     // Regularisations of the discretisation (§2, §4, §6).
     /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
     pub upwind_width: f64,
@@ -114,6 +129,9 @@ impl Default for Numerics {
             rescue_max_level: 3,
             rescue_hold_steps: 50,
             reuse_clear_fluid: true,
+            linear: Linear::Auto,
+            krylov_tolerance: 1e-10,
+            krylov_max_iter: 30,
             upwind_width: 1e-9,
             beta_floor: 1.0,
             dry_phi: 2e-3,
@@ -136,6 +154,16 @@ impl Numerics {
             .phi_undershoot
             .max(10.0 * self.tolerance * self.phi_scale)
     }
+}
+
+/// The linear solver of the Newton systems (`solver.linear`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Linear {
+    Auto,
+    Direct,
+    Krylov,
+    Columns,
 }
 
 /// A range check: (dotted key, message) on failure.
@@ -244,6 +272,18 @@ impl Numerics {
             self.rescue_hold_steps,
             1,
             1_000_000,
+        ));
+        check(real(
+            &key("krylov_tolerance"),
+            self.krylov_tolerance,
+            1e-14,
+            1e-3,
+        ));
+        check(integer(
+            &key("krylov_max_iter"),
+            self.krylov_max_iter,
+            1,
+            1000,
         ));
         check(real(&key("upwind_width"), self.upwind_width, 1e-15, 1e-3));
         check(real(&key("beta_floor"), self.beta_floor, 1e-6, 1e6));

@@ -282,6 +282,12 @@ pub struct Summary {
     pub unfrozen: usize,
     /// Times the Newton rescue mode raised its level.
     pub rescues: usize,
+    /// Sparse path (a grid that is not the single column; 0 on the
+    /// column): numeric LU factorisations, GMRES iterations, GMRES solves
+    /// solved directly after missing their tolerance.
+    pub factorisations: usize,
+    pub krylov_iterations: usize,
+    pub krylov_fallbacks: usize,
     /// Wall-clock seconds of the whole run, over all its legs.
     pub wall_seconds: f64,
     pub time_scale: f64,
@@ -366,6 +372,9 @@ impl Summary {
             partial_jacobians: out.stats.partial_jacobians,
             unfrozen: out.stats.unfrozen,
             rescues: out.stats.rescues,
+            factorisations: out.stats.factorisations,
+            krylov_iterations: out.stats.krylov_iterations,
+            krylov_fallbacks: out.stats.krylov_fallbacks,
             wall_seconds,
             time_scale: out.scales.time,
             velocity_scale: v,

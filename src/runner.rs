@@ -141,7 +141,7 @@ pub fn run_all(
         bar.enable_steady_tick(std::time::Duration::from_secs(1));
         bar
     });
-    let cost = |j: &Job| j.case.mesh.cells_y as f64 * j.case.time.end;
+    let cost = |j: &Job| (j.case.mesh.cells_x * j.case.mesh.cells_y) as f64 * j.case.time.end;
     let mut order: Vec<usize> = (0..total).collect();
     order.sort_by(|&a, &b| cost(&jobs[b]).total_cmp(&cost(&jobs[a])));
     let next = AtomicUsize::new(0);

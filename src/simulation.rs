@@ -22,7 +22,7 @@ use crate::mesh::Grid;
 use crate::numerics::Numerics;
 use crate::solver::discretisation::{Discretisation, Workspace};
 use crate::solver::init::{Suspension, bed_for_phi0, state_from_rows, static_bed};
-use crate::solver::layout::Layout;
+use crate::solver::layout::{Layout, NV, UF, US};
 use crate::solver::stepper::{Stats, StepError, Stepper, StepperState, Trace};
 use serde::{Deserialize, Serialize};
 
@@ -34,8 +34,8 @@ pub use crate::steady::{SteadyFlow, SteadyState, steady_flow, steady_state};
 pub const CHECKPOINT_VERSION: &str =
     concat!(env!("CARGO_PKG_VERSION"), "+", env!("DILATANT_SOURCE_HASH"));
 
-/// The column diagnosed in the time series and profiles.
-pub const DIAGNOSED_COLUMN: usize = 0;
+/// The column of the settling stage (a single column in every case).
+const SETTLED_COLUMN: usize = 0;
 
 /// Why a run could not be carried out. A run that diverges is not an
 /// error: it ends with [`Stop::Failed`] and its outputs so far.
@@ -165,12 +165,37 @@ pub struct Simulation {
     pub case: Case,
     pub closures: Closures,
     pub grid: Grid,
+    /// The grid of the settling stage: the column with the y axis of
+    /// `grid` (`grid` itself for a 1-D case). A box settles as this column,
+    /// copied along x at the tilt (docs/NUMERICS.md §12).
+    pub settle_grid: Grid,
     /// Developer diagnostics of the stepper.
     pub trace: Trace,
     /// Raised by a signal handler to stop at the next step.
     pub interrupt: Arc<AtomicBool>,
     /// φ_pl,0, found once.
     plastic_fraction: std::sync::OnceLock<Result<f64, String>>,
+}
+
+/// The state of a grid whose every column is the column state `x`
+/// (`column`: one periodic cell in x). The x-face velocities on a wall are
+/// zero.
+pub fn tile_column(column: &Layout, x: &[f64], grid: &Layout) -> Vec<f64> {
+    assert_eq!((column.nx, column.ny), (1, grid.ny));
+    let mut out = vec![0.0; grid.len()];
+    for j in 0..grid.ny {
+        let from = &x[column.idx(0, j, 0)..column.idx(0, j, 0) + NV];
+        for i in 0..grid.nx {
+            let k = grid.idx(i, j, 0);
+            out[k..k + NV].copy_from_slice(from);
+            for var in [US, UF] {
+                if grid.is_dummy(i, j, var) {
+                    out[k + var] = 0.0;
+                }
+            }
+        }
+    }
+    out
 }
 
 /// The decimal `v` is meant to be: `v` rounded to 12 significant digits
@@ -190,10 +215,16 @@ impl Simulation {
     pub fn new(case: Case) -> Simulation {
         let closures = case.closures();
         let grid = case.grid();
+        let settle_grid = if grid.is_column() {
+            grid.clone()
+        } else {
+            grid.column_of(crate::case::COLUMN_WIDTH)
+        };
         Simulation {
             case,
             closures,
             grid,
+            settle_grid,
             trace: Trace::default(),
             interrupt: Arc::new(AtomicBool::new(false)),
             plastic_fraction: std::sync::OnceLock::new(),
@@ -204,9 +235,19 @@ impl Simulation {
         &self.case.solver
     }
 
+    /// The column diagnosed in the time series and profiles: the
+    /// mid-length one (column 0 of the 1-D case).
+    pub fn diagnosed_column(&self) -> usize {
+        self.grid.nx() / 2
+    }
+
     fn discretisation(&self, gravity: [f64; 2], dilatancy: bool) -> Discretisation {
+        self.discretisation_on(self.grid.clone(), gravity, dilatancy)
+    }
+
+    fn discretisation_on(&self, grid: Grid, gravity: [f64; 2], dilatancy: bool) -> Discretisation {
         Discretisation::new(
-            self.grid.clone(),
+            grid,
             self.closures.clone(),
             gravity,
             dilatancy,
@@ -229,7 +270,7 @@ impl Simulation {
         let phi0 = b.phi0.expect("validated: phi0 or phi_pl0");
         let dl = &self.case.dilatancy;
         bed_for_phi0(
-            &self.grid,
+            &self.settle_grid,
             &self.closures,
             phi0,
             b.grain_volume,
@@ -268,21 +309,20 @@ impl Simulation {
         settled_so_far: Option<StepperState>,
     ) -> Result<Result<(Stepper, InitialBed), Outcome>, RunError> {
         let phi_pl0 = self.plastic_fraction().map_err(RunError::BadInput)?;
-        let layout = Layout::new(&self.grid);
+        let column = &self.settle_grid;
+        let layout = Layout::new(column);
         let g = self.case.physics.gravity;
         let mut settle_stats = Stats::default();
-        let settle_disc = self.discretisation([0.0, -g], false);
+        let settle_disc = self.discretisation_on(column.clone(), [0.0, -g], false);
         let rows = match self.case.bed.init {
             BedInit::Static => static_bed(
-                &self.grid,
+                column,
                 &self.closures,
                 phi_pl0,
                 self.case.bed.grain_volume,
                 g,
             ),
-            BedInit::Settle => {
-                Suspension::MONTELLA2021.profile(&self.grid, self.case.bed.grain_volume)
-            }
+            BedInit::Settle => Suspension::MONTELLA2021.profile(column, self.case.bed.grain_volume),
         };
         let x0 = state_from_rows(&layout, &rows, phi_pl0);
         let settle_opts = Numerics {
@@ -322,7 +362,7 @@ impl Simulation {
             }
             settle_stats = stepper.stats;
         }
-        let phi = column_phi(&layout, &stepper.x, DIAGNOSED_COLUMN);
+        let phi = column_phi(&layout, &stepper.x, SETTLED_COLUMN);
         let paper = paper_bed(&self.grid.y, &phi, self.case.bed.phi_top);
         let primary = surface(&self.grid.y, &phi);
         let grains_below = |h: f64| {
@@ -344,10 +384,16 @@ impl Simulation {
         };
         // Tilt: keep every field, switch dilatancy on.
         let disc = self.discretisation(self.case.tilted_gravity(), self.case.dilatancy.enabled);
-        stepper.restart(disc, self.numerics().dt_initial);
-        stepper.opts = self.numerics().clone();
-        stepper.t = 0.0;
-        stepper.stats = Stats::default();
+        if self.grid.is_column() {
+            stepper.restart(disc, self.numerics().dt_initial);
+            stepper.opts = self.numerics().clone();
+            stepper.t = 0.0;
+            stepper.stats = Stats::default();
+            return Ok(Ok((stepper, initial)));
+        }
+        let x = tile_column(&layout, &stepper.x, &Layout::new(&self.grid));
+        let mut stepper = self.stepper(disc, self.numerics().clone(), 0.0, x);
+        stepper.dt = self.numerics().dt_initial;
         Ok(Ok((stepper, initial)))
     }
 
@@ -529,11 +575,11 @@ impl Simulation {
             x: &x_end,
             fields: &fields,
         };
-        let final_profile = diag.profile(&state, DIAGNOSED_COLUMN);
+        let final_profile = diag.profile(&state, self.diagnosed_column());
         if stopped.is_none() {
             if samples.last().is_none_or(|s| s.t < t_end) {
                 let (dt, steps) = (stepper.last_step(), stepper.stats.steps);
-                samples.push(diag.sample(&state, DIAGNOSED_COLUMN, dt, steps));
+                samples.push(diag.sample(&state, self.diagnosed_column(), dt, steps));
             }
             if profiles.last().is_none_or(|p| p.t < t_end) {
                 profiles.push(final_profile.clone());
@@ -607,7 +653,7 @@ impl Simulation {
             }
             let x = out.state_at(stepper, t).to_vec();
             // The fields a sample reads: the rows up to just above the bed.
-            let rows = 0..diag.rows_below_surface(&x, DIAGNOSED_COLUMN);
+            let rows = 0..diag.rows_below_surface(&x, self.diagnosed_column());
             let fields = stepper.disc.cell_fields(&x, &mut out.ws, rows);
             let state = State {
                 t,
@@ -616,7 +662,7 @@ impl Simulation {
             };
             let s = diag.sample(
                 &state,
-                DIAGNOSED_COLUMN,
+                self.diagnosed_column(),
                 stepper.last_step(),
                 stepper.stats.steps,
             );
@@ -635,7 +681,8 @@ impl Simulation {
                 x: &x,
                 fields: &fields,
             };
-            run.profiles.push(diag.profile(&state, DIAGNOSED_COLUMN));
+            run.profiles
+                .push(diag.profile(&state, self.diagnosed_column()));
             run.next_profile += 1;
         }
     }
@@ -666,7 +713,7 @@ impl Simulation {
         let diag = self.diagnostics(&stepper.disc, scales);
         let fields = stepper.disc.cell_fields(
             &stepper.x,
-            &mut Workspace::new(&self.grid),
+            &mut Workspace::new(&self.settle_grid),
             0..self.grid.ny(),
         );
         let state = State {
@@ -683,7 +730,7 @@ impl Simulation {
             grain_volume_initial: f64::NAN,
             grain_volume_final: f64::NAN,
             stopped: Some(stop),
-            final_profile: diag.profile(&state, DIAGNOSED_COLUMN),
+            final_profile: diag.profile(&state, SETTLED_COLUMN),
             final_state: stepper.x.clone(),
             warnings: Vec::new(),
             wall_seconds_before: 0.0,

@@ -79,6 +79,36 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         &["mesh.cells_y", "too coarse", "need at least"],
     ),
     (
+        "unknown x boundary",
+        "[mesh]\nx_boundary = \"wall\"\n",
+        &[],
+        &["mesh.x_boundary", "periodic", "walls"],
+    ),
+    (
+        "a box of one cell",
+        "[mesh]\nx_boundary = \"walls\"\ncells_x = 1\n",
+        &[],
+        &["mesh.cells_x", "at least 2"],
+    ),
+    (
+        "too many cells",
+        "[mesh]\ncells_x = 100000\ncells_y = 1000\n",
+        &[],
+        &["mesh.cells_x", "more than"],
+    ),
+    (
+        "x grading out of range",
+        "[mesh]\ngrading_x = 0\n",
+        &[],
+        &["mesh.grading_x", "valid"],
+    ),
+    (
+        "unknown linear solver",
+        "[solver]\nlinear = \"lu\"\n",
+        &[],
+        &["solver.linear", "direct"],
+    ),
+    (
         "phi0 at rcp",
         "[bed]\nphi0 = 0.625\n",
         &[],

@@ -114,14 +114,21 @@ fn check(d: &Discretisation, what: &str) {
             US | UF => 1e-9,
             _ => 1e-11,
         };
-        let mut xp = x.clone();
-        xp[k] += h;
-        d.assemble(&xp, &bdf, &mut ws, &mut rp, &mut none);
-        let mut xm = x.clone();
-        xm[k] -= h;
-        d.assemble(&xm, &bdf, &mut ws, &mut rm, &mut none);
+        // Central differences at h and h/2, Richardson-extrapolated: the
+        // smoothed switches (upwind donor, 1e-9 m/s wide) have large third
+        // derivatives where a velocity sits inside their width.
+        let mut central = |h: f64| -> Vec<f64> {
+            let mut xp = x.clone();
+            xp[k] += h;
+            d.assemble(&xp, &bdf, &mut ws, &mut rp, &mut none);
+            let mut xm = x.clone();
+            xm[k] -= h;
+            d.assemble(&xm, &bdf, &mut ws, &mut rm, &mut none);
+            (0..n).map(|i| (rp[i] - rm[i]) / (2.0 * h)).collect()
+        };
+        let (coarse, fine) = (central(h), central(0.5 * h));
         for i in 0..n {
-            let fd = (rp[i] - rm[i]) / (2.0 * h);
+            let fd = (4.0 * fine[i] - coarse[i]) / 3.0;
             let an = jac.a[i * n + k];
             // Entries are compared with the largest entry of their row, times
             // the size of the unknown (so that columns of tiny unknowns such
@@ -209,6 +216,27 @@ fn two_d_jacobian_matches_finite_differences() {
                 "2-D periodic"
             } else {
                 "2-D walls"
+            },
+        );
+    }
+}
+
+/// The box's grid: walls at both ends, graded in x (fine at both walls) and
+/// in y, with both closure sets.
+#[test]
+fn graded_walled_box_jacobian_matches_finite_differences() {
+    for paper in [false, true] {
+        let grid = Grid {
+            x: Axis::graded_both_ends(5, 1.5e-3, 3.0, false),
+            y: Axis::graded(6, 6e-4, 2.0, false),
+        };
+        let d = tilted(grid, closures(paper));
+        check(
+            &d,
+            if paper {
+                "graded box, paper"
+            } else {
+                "graded box, sedfoam"
             },
         );
     }
@@ -329,6 +357,91 @@ fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
                 worst < 1e-12,
                 "sedfoam: nonlinearity {worst:e} in clear fluid"
             );
+        }
+    }
+}
+
+/// On an x-uniform state a periodic row of columns has the column's
+/// residual and Jacobian: the general path (x-fluxes, x-stresses, corner
+/// stresses) against the flat-x shortcut, row by row, both closure sets.
+#[test]
+fn a_periodic_row_of_columns_has_the_column_residual_and_jacobian() {
+    use dilatant::simulation::tile_column;
+    for paper in [false, true] {
+        let column = tilted(Grid::column(12, 1.2e-3, 1.0, 3e-4), closures(paper));
+        let wide = tilted(
+            Grid {
+                x: Axis::uniform(3, 9e-4, true),
+                y: Axis::uniform(12, 1.2e-3, false),
+            },
+            closures(paper),
+        );
+        let (lc, lw) = (column.layout, wide.layout);
+        let xc = state(&column);
+        let xw = tile_column(&lc, &xc, &lw);
+        let (_, _, rc, jc) = assembled(&column, &xc);
+        let bdf_w = Bdf {
+            c0: 1.5 / 0.01,
+            hist: xw.iter().map(|v| -1.4 / 0.01 * v).collect(),
+        };
+        let mut ws = Workspace::new(&wide.grid);
+        wide.freeze_viscosity(&xw, &mut ws);
+        let n = wide.len();
+        let mut rw = vec![0.0; n];
+        let mut jw = Dense {
+            n,
+            a: vec![0.0; n * n],
+        };
+        wide.assemble(&xw, &bdf_w, &mut ws, &mut rw, &mut jw);
+        let nc = column.len();
+        // A direction uniform in x: J_w tile(v) = tile(J_c v).
+        let v: Vec<f64> = (0..nc)
+            .map(|k| ((k * 37 % 11) as f64 - 5.0) * 1e-3)
+            .collect();
+        let vw = tile_column(&lc, &v, &lw);
+        let jv_c: Vec<f64> = (0..nc)
+            .map(|r| (0..nc).map(|c| jc.a[r * nc + c] * v[c]).sum())
+            .collect();
+        let jv_w: Vec<f64> = (0..n)
+            .map(|r| (0..n).map(|c| jw.a[r * n + c] * vw[c]).sum())
+            .collect();
+        for j in 0..lc.ny {
+            for (var, name) in NAMES.iter().enumerate() {
+                let kc = lc.idx(0, j, var);
+                let row_max = (0..nc)
+                    .map(|c| jc.a[kc * nc + c].abs())
+                    .fold(1e-300, f64::max);
+                for i in 0..lw.nx {
+                    // The column's top cell holds the pressure datum (p = 0
+                    // replaces its mixture equation); the row's datum is its
+                    // cell (0, ny-1) alone, the other top cells keep theirs.
+                    let datum = var == P && j + 1 == lc.ny && i > 0;
+                    if lw.is_dummy(i, j, var) || datum {
+                        continue;
+                    }
+                    let kw = lw.idx(i, j, var);
+                    let what = format!(
+                        "{}: {} row of cell ({i}, {j})",
+                        if paper { "paper" } else { "sedfoam" },
+                        name
+                    );
+                    let scale = rc[kc].abs().max(row_max * 1e-6);
+                    assert!(
+                        (rw[kw] - rc[kc]).abs() <= 1e-12 * scale,
+                        "{what}: residual {} against the column's {}",
+                        rw[kw],
+                        rc[kc]
+                    );
+                    // Round-off of a sum is relative to the sum of its terms.
+                    let scale: f64 = (0..nc).map(|c| (jc.a[kc * nc + c] * v[c]).abs()).sum();
+                    assert!(
+                        (jv_w[kw] - jv_c[kc]).abs() <= 1e-12 * scale,
+                        "{what}: J v {} against the column's {}",
+                        jv_w[kw],
+                        jv_c[kc]
+                    );
+                }
+            }
         }
     }
 }

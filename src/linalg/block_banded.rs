@@ -576,6 +576,28 @@ impl<const M: usize> BlockBanded<M> {
         result
     }
 
+    /// Equilibrates and factors the assembled matrix for repeated solves
+    /// with [`BlockBanded::apply`] (a preconditioner's use).
+    pub fn factorise(&mut self) -> Result<(), LinearError> {
+        self.equilibrate()?;
+        self.factor()?;
+        Ok(())
+    }
+
+    /// Solves with the factors of [`BlockBanded::factorise`], `b` in
+    /// physical order; `work` is scratch of the same length.
+    pub fn apply(&self, b: &mut [f64], work: &mut [f64]) {
+        Self::reverse_blocks(b, work);
+        for (bi, s) in work.iter_mut().zip(&self.row_scale_internal) {
+            *bi *= s;
+        }
+        self.substitute(work);
+        for (bi, s) in work.iter_mut().zip(&self.col_scale) {
+            *bi *= s;
+        }
+        Self::reverse_blocks(work, b);
+    }
+
     /// [`BlockBanded::solve`] in internal order.
     fn solve_internal(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
         self.equilibrate()?;

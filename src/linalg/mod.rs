@@ -12,7 +12,7 @@ pub mod block_banded;
 pub mod sparse;
 
 pub use block_banded::BlockBanded;
-pub use sparse::SparseLu;
+pub use sparse::{Method, SparseLu, SparseStats};
 
 use crate::solver::layout::NV;
 use crate::solver::lin::Sink;
@@ -29,7 +29,7 @@ pub enum LinearError {
 /// The solver chosen for a grid.
 pub enum LinearSolver {
     Column(Box<BlockBanded<NV>>),
-    Sparse(SparseLu),
+    Sparse(Box<SparseLu>),
 }
 
 impl LinearSolver {
@@ -63,6 +63,14 @@ impl LinearSolver {
     pub fn unfreeze(&mut self) {
         if let LinearSolver::Column(s) = self {
             s.unfreeze();
+        }
+    }
+
+    /// Work counters of the sparse solver (`None` for a column).
+    pub fn sparse_stats(&self) -> Option<SparseStats> {
+        match self {
+            LinearSolver::Column(_) => None,
+            LinearSolver::Sparse(s) => Some(s.stats),
         }
     }
 

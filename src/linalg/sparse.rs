@@ -1,27 +1,138 @@
-//! General sparse LU (faer) for grids that are not a single column.
+//! General sparse solver for grids that are not a single column.
 //!
-//! The Jacobian is collected as triplets, equilibrated by rows and columns,
-//! and factored with faer's sparse LU with partial pivoting.
+//! The Jacobian is assembled into a fixed compressed-column pattern. The
+//! first assembly defines it; an entry outside it (a later assembly that
+//! differentiates a term the first one held constant) is collected aside and
+//! merged at the next solve, so the pattern only grows and settles after the
+//! first steps. The symbolic LU analysis (fill-reducing column ordering,
+//! elimination structure) is computed once per pattern and reused by every
+//! numeric factorisation.
+//!
+//! Each solve equilibrates rows and columns (the unknowns span φ ~ 1, p ~ 10
+//! Pa and velocities ~ 1e-3 m/s), then either
+//! - [`Method::Direct`]: factors the scaled matrix (faer's sparse LU with
+//!   partial pivoting) and solves; or
+//! - [`Method::Krylov`]: runs GMRES on the row-scaled system, right-
+//!   preconditioned by the last factors kept (of an earlier Jacobian: a
+//!   lagged LU), and factors the current matrix only when GMRES does not
+//!   reach its tolerance within its iteration limit; or
+//! - [`Method::Columns`]: GMRES preconditioned by exact solves of the
+//!   current Jacobian's x-columns (block Jacobi), solved directly when it
+//!   does not converge.
+//!
+//! Neither Krylov method converges on the model's Newton systems yet
+//! (measured in docs/NUMERICS.md §12); both are correct, since a solve that
+//! misses its tolerance is solved directly, and `Direct` is the default.
 
-use super::LinearError;
+use super::{BlockBanded, LinearError};
+use crate::solver::layout::NV;
 use crate::solver::lin::Sink;
-use faer::prelude::Solve;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::prelude::{Reborrow, Solve};
+use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 
-pub struct SparseLu {
-    n: usize,
-    triplets: Vec<Triplet<usize, usize, f64>>,
+/// How [`SparseLu::solve`] solves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// A fresh numeric factorisation per solve.
+    Direct,
+    /// GMRES preconditioned by kept factors: stop when the row-scaled
+    /// residual is below `tolerance` times the row-scaled right-hand side;
+    /// refactor after `max_iterations` without convergence.
+    Krylov {
+        tolerance: f64,
+        max_iterations: usize,
+    },
+    /// GMRES preconditioned by the current Jacobian's x-columns (a
+    /// structured grid of `nx` × `ny` cells, unknowns as in
+    /// [`crate::solver::layout`]), each solved exactly by the banded LU of
+    /// the 1-D path: block Jacobi over columns, exact in the bed-normal
+    /// coupling. Solved directly after `max_iterations` without
+    /// convergence.
+    Columns {
+        nx: usize,
+        ny: usize,
+        tolerance: f64,
+        max_iterations: usize,
+    },
+}
+
+/// Work counters of a sparse solver.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SparseStats {
+    /// Symbolic analyses (one per pattern).
+    pub analyses: usize,
+    /// Numeric factorisations.
+    pub factorisations: usize,
+    /// Solves.
+    pub solves: usize,
+    /// GMRES iterations over all solves.
+    pub krylov_iterations: usize,
+    /// Krylov solves that did not converge and were solved directly.
+    pub krylov_fallbacks: usize,
+}
+
+/// Kept factors with the equilibration they were computed under:
+/// A_f ≈ R_f⁻¹ (L U) C_f⁻¹, so A_f⁻¹ v = C_f (L U)⁻¹ (R_f v).
+struct Factor {
+    lu: Lu<usize, f64>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
 }
 
+pub struct SparseLu {
+    n: usize,
+    /// Compressed-column pattern: rows of column c are
+    /// `row_idx[col_ptr[c]..col_ptr[c + 1]]`, increasing.
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    /// Entries met outside the pattern since the last solve: (col, row, value).
+    extra: Vec<(usize, usize, f64)>,
+    pattern: Option<SymbolicSparseColMat<usize>>,
+    symbolic: Option<SymbolicLu<usize>>,
+    factor: Option<Factor>,
+    method: Method,
+    /// The column blocks of [`Method::Columns`].
+    columns: Vec<BlockBanded<NV>>,
+    /// Scratch of one column (two vectors).
+    column_work: (Vec<f64>, Vec<f64>),
+    row_scale: Vec<f64>,
+    col_scale: Vec<f64>,
+    scaled: Vec<f64>,
+    pub stats: SparseStats,
+}
+
 impl SparseLu {
-    pub fn new(n: usize) -> SparseLu {
+    pub fn new(n: usize, method: Method) -> SparseLu {
+        // Sequential factorisations: the runner already runs one case per
+        // core, and a fixed operation order keeps results bit-identical.
+        faer::set_global_parallelism(faer::Par::Seq);
         SparseLu {
             n,
-            triplets: Vec::new(),
+            col_ptr: vec![0; n + 1],
+            row_idx: Vec::new(),
+            values: Vec::new(),
+            extra: Vec::new(),
+            pattern: None,
+            symbolic: None,
+            factor: None,
+            columns: match method {
+                Method::Columns { nx, ny, .. } => {
+                    assert_eq!(nx * ny * NV, n, "the grid's unknowns");
+                    (0..nx).map(|_| BlockBanded::new(ny)).collect()
+                }
+                _ => Vec::new(),
+            },
+            column_work: match method {
+                Method::Columns { ny, .. } => (vec![0.0; ny * NV], vec![0.0; ny * NV]),
+                _ => (Vec::new(), Vec::new()),
+            },
+            method,
             row_scale: vec![0.0; n],
             col_scale: vec![0.0; n],
+            scaled: Vec::new(),
+            stats: SparseStats::default(),
         }
     }
 
@@ -30,21 +141,78 @@ impl SparseLu {
         &self.row_scale
     }
 
-    pub fn clear(&mut self) {
-        self.triplets.clear();
+    /// Entries of the pattern.
+    pub fn nonzeros(&self) -> usize {
+        self.row_idx.len()
     }
 
+    /// Zeroes the matrix for a new assembly (the pattern stays).
+    pub fn clear(&mut self) {
+        self.values.fill(0.0);
+        self.extra.clear();
+    }
+
+    /// Drops the kept factors: the next solve factors afresh.
+    pub fn forget_factors(&mut self) {
+        self.factor = None;
+    }
+
+    /// y = A x with the assembled (unscaled) matrix.
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
         y.fill(0.0);
-        for t in &self.triplets {
-            y[t.row] += t.val * x[t.col];
+        for c in 0..self.n {
+            let xc = x[c];
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                y[self.row_idx[k]] += self.values[k] * xc;
+            }
+        }
+        for &(c, r, v) in &self.extra {
+            y[r] += v * x[c];
         }
     }
 
-    pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
+    /// Merges the entries met outside the pattern into it (summing in the
+    /// order they were added, after the pattern's own value).
+    fn merge_extra(&mut self) {
+        if self.extra.is_empty() {
+            return;
+        }
+        let mut entries: Vec<(usize, usize, f64)> =
+            Vec::with_capacity(self.row_idx.len() + self.extra.len());
+        for c in 0..self.n {
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                entries.push((c, self.row_idx[k], self.values[k]));
+            }
+        }
+        entries.append(&mut self.extra);
+        // Stable: equal (col, row) keep their order of addition.
+        entries.sort_by_key(|&(c, r, _)| (c, r));
+        self.row_idx.clear();
+        self.values.clear();
+        self.col_ptr.fill(0);
+        let mut last: Option<(usize, usize)> = None;
+        for (c, r, v) in entries {
+            if last == Some((c, r)) {
+                *self.values.last_mut().expect("an entry precedes") += v;
+            } else {
+                self.row_idx.push(r);
+                self.values.push(v);
+                self.col_ptr[c + 1] += 1;
+                last = Some((c, r));
+            }
+        }
+        for c in 0..self.n {
+            self.col_ptr[c + 1] += self.col_ptr[c];
+        }
+        self.pattern = None;
+        self.symbolic = None;
+    }
+
+    /// Row and column equilibration of the assembled values into `scaled`.
+    fn equilibrate(&mut self) -> Result<(), LinearError> {
         self.row_scale.fill(0.0);
-        for t in &self.triplets {
-            self.row_scale[t.row] = self.row_scale[t.row].max(t.val.abs());
+        for (&r, &v) in self.row_idx.iter().zip(&self.values) {
+            self.row_scale[r] = self.row_scale[r].max(v.abs());
         }
         if let Some(r) = self.row_scale.iter().position(|&v| v == 0.0) {
             return Err(LinearError::Sparse(format!("empty row {r}")));
@@ -52,48 +220,251 @@ impl SparseLu {
         for s in &mut self.row_scale {
             *s = 1.0 / *s;
         }
-        self.col_scale.fill(0.0);
-        for t in &self.triplets {
-            let v = (t.val * self.row_scale[t.row]).abs();
-            self.col_scale[t.col] = self.col_scale[t.col].max(v);
+        self.scaled.clear();
+        for c in 0..self.n {
+            let mut big = 0.0f64;
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                big = big.max((self.values[k] * self.row_scale[self.row_idx[k]]).abs());
+            }
+            self.col_scale[c] = if big > 0.0 { 1.0 / big } else { 1.0 };
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[k];
+                self.scaled
+                    .push(self.values[k] * self.row_scale[r] * self.col_scale[c]);
+            }
         }
-        for s in &mut self.col_scale {
-            *s = if *s > 0.0 { 1.0 / *s } else { 1.0 };
+        Ok(())
+    }
+
+    /// Factors the equilibrated matrix, analysing its pattern if new.
+    fn factor(&mut self) -> Result<(), LinearError> {
+        let err = |e: &dyn std::fmt::Debug| LinearError::Sparse(format!("{e:?}"));
+        if self.pattern.is_none() {
+            self.pattern = Some(SymbolicSparseColMat::new_checked(
+                self.n,
+                self.n,
+                self.col_ptr.clone(),
+                None,
+                self.row_idx.clone(),
+            ));
         }
-        let scaled: Vec<_> = self
-            .triplets
-            .iter()
-            .map(|t| {
-                Triplet::new(
-                    t.row,
-                    t.col,
-                    t.val * self.row_scale[t.row] * self.col_scale[t.col],
-                )
-            })
-            .collect();
-        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(self.n, self.n, &scaled)
-            .map_err(|e| LinearError::Sparse(format!("{e:?}")))?;
-        let lu = mat
-            .sp_lu()
-            .map_err(|e| LinearError::Sparse(format!("{e:?}")))?;
-        for (bi, s) in b.iter_mut().zip(&self.row_scale) {
-            *bi *= s;
+        let pattern = self.pattern.as_ref().expect("set above");
+        if self.symbolic.is_none() {
+            self.symbolic = Some(SymbolicLu::try_new(pattern.rb()).map_err(|e| err(&e))?);
+            self.stats.analyses += 1;
         }
-        lu.solve_in_place(faer::ColMut::from_slice_mut(b));
-        for (bi, s) in b.iter_mut().zip(&self.col_scale) {
-            *bi *= s;
+        let symbolic = self.symbolic.clone().expect("set above");
+        let mat = SparseColMatRef::new(pattern.rb(), &self.scaled);
+        let lu = Lu::try_new_with_symbolic(symbolic, mat).map_err(|e| err(&e))?;
+        self.stats.factorisations += 1;
+        self.factor = Some(Factor {
+            lu,
+            row_scale: self.row_scale.clone(),
+            col_scale: self.col_scale.clone(),
+        });
+        Ok(())
+    }
+
+    /// Assembles and factors the column blocks of the current matrix.
+    fn factor_columns(&mut self) -> Result<(), LinearError> {
+        let Method::Columns { nx, .. } = self.method else {
+            unreachable!("column blocks of another method")
+        };
+        for b in &mut self.columns {
+            b.clear();
+        }
+        let local = |k: usize| {
+            let (block, var) = (k / NV, k % NV);
+            (block % nx, (block / nx) * NV + var)
+        };
+        for c in 0..self.n {
+            let (ic, lc) = local(c);
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let (ir, lr) = local(self.row_idx[k]);
+                if ir == ic {
+                    self.columns[ic].add(lr, lc as u32, self.values[k]);
+                }
+            }
+        }
+        for b in &mut self.columns {
+            b.factorise()?;
+        }
+        Ok(())
+    }
+
+    /// v ← M⁻¹ v: the preconditioner of the method.
+    fn precondition(&mut self, v: &mut [f64]) {
+        match self.method {
+            Method::Columns { nx, ny, .. } => {
+                let (seg, work) = &mut self.column_work;
+                for (i, block) in self.columns.iter().enumerate() {
+                    for j in 0..ny {
+                        let k = (j * nx + i) * NV;
+                        seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
+                    }
+                    block.apply(seg, work);
+                    for j in 0..ny {
+                        let k = (j * nx + i) * NV;
+                        v[k..k + NV].copy_from_slice(&seg[j * NV..(j + 1) * NV]);
+                    }
+                }
+            }
+            _ => self.apply_factor(v),
+        }
+    }
+
+    /// v ← A_f⁻¹ v with the kept factors.
+    fn apply_factor(&self, v: &mut [f64]) {
+        let f = self.factor.as_ref().expect("factors are kept");
+        for (vi, s) in v.iter_mut().zip(&f.row_scale) {
+            *vi *= s;
+        }
+        f.lu.solve_in_place(faer::ColMut::from_slice_mut(v));
+        for (vi, s) in v.iter_mut().zip(&f.col_scale) {
+            *vi *= s;
+        }
+    }
+
+    /// Solves A x = b in place (b becomes x).
+    pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
+        self.merge_extra();
+        self.equilibrate()?;
+        self.stats.solves += 1;
+        let krylov = match self.method {
+            Method::Krylov {
+                tolerance,
+                max_iterations,
+            } if self.factor.is_some() => Some((tolerance, max_iterations)),
+            Method::Columns {
+                tolerance,
+                max_iterations,
+                ..
+            } => {
+                self.factor_columns()?;
+                Some((tolerance, max_iterations))
+            }
+            _ => None,
+        };
+        let solved = match krylov {
+            Some((tolerance, max_iterations)) => {
+                let (x, iterations) = self.gmres(b, tolerance, max_iterations);
+                self.stats.krylov_iterations += iterations;
+                if let Some(x) = x {
+                    b.copy_from_slice(&x);
+                    true
+                } else {
+                    self.stats.krylov_fallbacks += 1;
+                    false
+                }
+            }
+            None => false,
+        };
+        if !solved {
+            self.factor()?;
+            self.apply_factor(b);
         }
         if b.iter().any(|v| !v.is_finite()) {
             return Err(LinearError::Sparse("non-finite solution".into()));
         }
         Ok(())
     }
+
+    /// GMRES (unrestarted, at most `max_it` iterations) on R A x = R b with
+    /// R the current row scaling, right-preconditioned by the kept factors;
+    /// x0 = 0. Returns the solution if ‖R (b - A x)‖ ≤ tol ‖R b‖, and the
+    /// iterations taken.
+    fn gmres(&mut self, b: &[f64], tol: f64, max_it: usize) -> (Option<Vec<f64>>, usize) {
+        let n = self.n;
+        let rs = self.row_scale.clone();
+        let rs = &rs;
+        let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let r0: Vec<f64> = b.iter().zip(rs).map(|(bi, s)| bi * s).collect();
+        let beta = norm(&r0);
+        if beta == 0.0 {
+            return (Some(vec![0.0; n]), 0);
+        }
+        let target = tol * beta;
+        // Arnoldi basis V, preconditioned directions Z (x = Σ y_k z_k),
+        // Hessenberg columns with Givens rotations applied.
+        let mut basis: Vec<Vec<f64>> = vec![r0.iter().map(|v| v / beta).collect()];
+        let mut dirs: Vec<Vec<f64>> = Vec::new();
+        let mut h: Vec<Vec<f64>> = Vec::new();
+        let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+        let mut g = vec![beta];
+        let mut w = vec![0.0; n];
+        for k in 0..max_it {
+            let mut z = basis[k].clone();
+            self.precondition(&mut z);
+            self.multiply(&z, &mut w);
+            for (wi, s) in w.iter_mut().zip(rs) {
+                *wi *= s;
+            }
+            // Modified Gram-Schmidt.
+            let mut col = vec![0.0; k + 2];
+            for (i, v) in basis.iter().enumerate() {
+                let d: f64 = w.iter().zip(v).map(|(a, b)| a * b).sum();
+                col[i] = d;
+                for (wi, vi) in w.iter_mut().zip(v) {
+                    *wi -= d * vi;
+                }
+            }
+            let hn = norm(&w);
+            col[k + 1] = hn;
+            for i in 0..k {
+                let (a, b) = (col[i], col[i + 1]);
+                col[i] = cs[i] * a + sn[i] * b;
+                col[i + 1] = -sn[i] * a + cs[i] * b;
+            }
+            let (a, b) = (col[k], col[k + 1]);
+            let rho = a.hypot(b);
+            let (c, s) = if rho == 0.0 {
+                (1.0, 0.0)
+            } else {
+                (a / rho, b / rho)
+            };
+            cs.push(c);
+            sn.push(s);
+            col[k] = rho;
+            col[k + 1] = 0.0;
+            g.push(-s * g[k]);
+            g[k] *= c;
+            h.push(col);
+            dirs.push(z);
+            let residual = g[k + 1].abs();
+            if residual <= target || hn == 0.0 {
+                // Back substitution for y, x = Σ y_i z_i.
+                let m = k + 1;
+                let mut y = vec![0.0; m];
+                for i in (0..m).rev() {
+                    let mut s = g[i];
+                    for (j, yj) in y.iter().enumerate().skip(i + 1) {
+                        s -= h[j][i] * yj;
+                    }
+                    y[i] = s / h[i][i];
+                }
+                let mut x = vec![0.0; n];
+                for (yi, z) in y.iter().zip(&dirs) {
+                    for (xk, zk) in x.iter_mut().zip(z) {
+                        *xk += yi * zk;
+                    }
+                }
+                return (Some(x), m);
+            }
+            basis.push(w.iter().map(|v| v / hn).collect());
+        }
+        (None, max_it)
+    }
 }
 
 impl Sink for SparseLu {
     #[inline]
     fn add(&mut self, row: usize, col: u32, value: f64) {
-        self.triplets.push(Triplet::new(row, col as usize, value));
+        let c = col as usize;
+        let (a, b) = (self.col_ptr[c], self.col_ptr[c + 1]);
+        match self.row_idx[a..b].binary_search(&row) {
+            Ok(k) => self.values[a + k] += value,
+            Err(_) => self.extra.push((c, row, value)),
+        }
     }
 }
 
@@ -101,19 +472,27 @@ impl Sink for SparseLu {
 mod tests {
     use super::*;
 
-    #[test]
-    fn solves_small_system() {
-        let mut a = SparseLu::new(3);
-        for (r, c, v) in [
-            (0, 1, 2.0),
-            (1, 0, 1e9),
-            (1, 1, 1.0),
-            (2, 2, 1e-4),
-            (2, 0, 3.0),
-            (0, 0, 0.0),
-        ] {
+    fn fill(a: &mut SparseLu, entries: &[(usize, u32, f64)]) {
+        a.clear();
+        for &(r, c, v) in entries {
             a.add(r, c, v);
         }
+    }
+
+    #[test]
+    fn solves_small_system() {
+        let mut a = SparseLu::new(3, Method::Direct);
+        fill(
+            &mut a,
+            &[
+                (0, 1, 2.0),
+                (1, 0, 1e9),
+                (1, 1, 1.0),
+                (2, 2, 1e-4),
+                (2, 0, 3.0),
+                (0, 0, 0.0),
+            ],
+        );
         let x = [1.0, 2.0, 3.0];
         let mut b = [0.0; 3];
         a.multiply(&x, &mut b);
@@ -121,5 +500,104 @@ mod tests {
         for k in 0..3 {
             assert!((b[k] - x[k]).abs() < 1e-9 * x[k].abs().max(1.0), "{b:?}");
         }
+    }
+
+    #[test]
+    fn the_pattern_grows_and_its_analysis_is_reused() {
+        let mut a = SparseLu::new(3, Method::Direct);
+        let first = [(0, 0, 2.0), (1, 1, 3.0), (2, 2, 4.0), (0, 0, 1.0)];
+        fill(&mut a, &first);
+        let mut b = [3.0, 3.0, 4.0];
+        a.solve(&mut b).unwrap();
+        assert_eq!(b, [1.0, 1.0, 1.0]);
+        assert_eq!((a.nonzeros(), a.stats.analyses), (3, 1));
+        // The same entries again: the analysis is kept.
+        fill(&mut a, &first);
+        let mut b = [3.0, 3.0, 4.0];
+        a.solve(&mut b).unwrap();
+        assert_eq!((a.stats.analyses, a.stats.factorisations), (1, 2));
+        // A new entry: merged, analysed once more; duplicates still summed.
+        fill(
+            &mut a,
+            &[
+                (0, 0, 3.0),
+                (1, 1, 3.0),
+                (2, 2, 4.0),
+                (2, 0, 1.0),
+                (2, 0, 1.0),
+            ],
+        );
+        let x = [1.0, 2.0, 3.0];
+        let mut b = [0.0; 3];
+        a.multiply(&x, &mut b);
+        assert_eq!(b, [3.0, 6.0, 14.0]);
+        a.solve(&mut b).unwrap();
+        assert_eq!((a.nonzeros(), a.stats.analyses), (4, 2));
+        for k in 0..3 {
+            assert!((b[k] - x[k]).abs() < 1e-14, "{b:?}");
+        }
+        // Fewer entries than the pattern: the missing ones are zeros.
+        fill(&mut a, &first);
+        let mut b = [3.0, 3.0, 4.0];
+        a.solve(&mut b).unwrap();
+        assert_eq!(b, [1.0, 1.0, 1.0]);
+        assert_eq!(a.stats.analyses, 2);
+    }
+
+    /// A 2-D Laplacian-like operator with a varying coefficient.
+    fn operator(a: &mut SparseLu, m: usize, scale: f64) {
+        a.clear();
+        for i in 0..m {
+            for j in 0..m {
+                let k = i * m + j;
+                let c = 1.0 + scale * ((i * 7 + j * 3) % 5) as f64;
+                a.add(k, k as u32, 4.0 * c + 0.1);
+                for (di, dj) in [(0i64, 1i64), (1, 0), (0, -1), (-1, 0)] {
+                    let (ii, jj) = (i as i64 + di, j as i64 + dj);
+                    if (0..m as i64).contains(&ii) && (0..m as i64).contains(&jj) {
+                        a.add(k, (ii as usize * m + jj as usize) as u32, -c);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn krylov_with_lagged_factors_matches_the_direct_solve() {
+        let m = 12;
+        let n = m * m;
+        let method = Method::Krylov {
+            tolerance: 1e-12,
+            max_iterations: 30,
+        };
+        let mut k = SparseLu::new(n, method);
+        let mut d = SparseLu::new(n, Method::Direct);
+        let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+        // First solve factors; the second reuses those factors for a
+        // matrix 5 % different.
+        operator(&mut k, m, 0.0);
+        let mut b = rhs.clone();
+        k.solve(&mut b).unwrap();
+        operator(&mut k, m, 0.05);
+        operator(&mut d, m, 0.05);
+        let mut x = rhs.clone();
+        k.solve(&mut x).unwrap();
+        let mut y = rhs.clone();
+        d.solve(&mut y).unwrap();
+        assert_eq!(k.stats.factorisations, 1);
+        assert!(k.stats.krylov_iterations <= 15, "{:?}", k.stats);
+        let big = y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for (a, b) in x.iter().zip(&y) {
+            assert!((a - b).abs() <= 1e-9 * big, "{a} {b}");
+        }
+        // A matrix too far from the factors: the limit is hit, it refactors.
+        operator(&mut k, m, 5.0);
+        k.method = Method::Krylov {
+            tolerance: 1e-12,
+            max_iterations: 2,
+        };
+        let mut x = rhs.clone();
+        k.solve(&mut x).unwrap();
+        assert_eq!((k.stats.factorisations, k.stats.krylov_fallbacks), (2, 1));
     }
 }

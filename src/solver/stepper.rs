@@ -14,8 +14,8 @@
 use super::discretisation::{Bdf, Discretisation, Workspace};
 use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
-use crate::linalg::{BlockBanded, LinearError, LinearSolver, SparseLu};
-use crate::numerics::Numerics;
+use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
+use crate::numerics::{Linear, Numerics};
 
 /// Developer diagnostics printed to stderr while stepping (they change
 /// nothing): `dilatant run --trace newton=T,cells,error,fail`.
@@ -94,6 +94,15 @@ pub struct Stats {
     pub unfrozen: usize,
     /// Times the rescue mode raised its level.
     pub rescues: usize,
+    /// Sparse path only (0 on the column's banded path): numeric LU
+    /// factorisations, GMRES iterations, and GMRES solves that missed
+    /// their tolerance and were solved directly.
+    #[serde(default)]
+    pub factorisations: usize,
+    #[serde(default)]
+    pub krylov_iterations: usize,
+    #[serde(default)]
+    pub krylov_fallbacks: usize,
 }
 
 impl Stats {
@@ -110,6 +119,9 @@ impl Stats {
             partial_jacobians: self.partial_jacobians + o.partial_jacobians,
             unfrozen: self.unfrozen + o.unfrozen,
             rescues: self.rescues + o.rescues,
+            factorisations: self.factorisations + o.factorisations,
+            krylov_iterations: self.krylov_iterations + o.krylov_iterations,
+            krylov_fallbacks: self.krylov_fallbacks + o.krylov_fallbacks,
         }
     }
 }
@@ -220,10 +232,27 @@ impl Stepper {
     pub fn new(disc: Discretisation, opts: Numerics, t: f64, x: Vec<f64>) -> Stepper {
         let n = disc.len();
         assert_eq!(x.len(), n);
-        let solver = if disc.grid.is_column() {
-            LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
-        } else {
-            LinearSolver::Sparse(SparseLu::new(n))
+        let krylov = Method::Krylov {
+            tolerance: opts.krylov_tolerance,
+            max_iterations: opts.krylov_max_iter,
+        };
+        let solver = match (opts.linear, disc.grid.is_column()) {
+            (Linear::Auto, true) => {
+                LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
+            }
+            (Linear::Auto | Linear::Direct, _) => {
+                LinearSolver::Sparse(Box::new(SparseLu::new(n, Method::Direct)))
+            }
+            (Linear::Krylov, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, krylov))),
+            (Linear::Columns, _) => LinearSolver::Sparse(Box::new(SparseLu::new(
+                n,
+                Method::Columns {
+                    nx: disc.grid.nx(),
+                    ny: disc.grid.ny(),
+                    tolerance: opts.krylov_tolerance,
+                    max_iterations: opts.krylov_max_iter,
+                },
+            ))),
         };
         let layout = disc.layout;
         let error_mask = (0..n)
@@ -860,6 +889,17 @@ impl Stepper {
     /// splitting of a stress bounded by μ P ≤ 10 Pa in the few cells
     /// concerned; the local error estimate still controls the step.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
+        let before = self.solver.sparse_stats().unwrap_or_default();
+        let taken = self.step_inner(h_limit);
+        if let Some(after) = self.solver.sparse_stats() {
+            self.stats.factorisations += after.factorisations - before.factorisations;
+            self.stats.krylov_iterations += after.krylov_iterations - before.krylov_iterations;
+            self.stats.krylov_fallbacks += after.krylov_fallbacks - before.krylov_fallbacks;
+        }
+        taken
+    }
+
+    fn step_inner(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let mut h = self.dt.min(h_limit).min(self.opts.dt_max);
         let mut failures = 0;
         let mut last_reason = String::from("the first attempt was already below dt_min");
@@ -964,6 +1004,11 @@ impl Stepper {
                 }
             }
         }
+    }
+
+    /// Work counters of the sparse linear solver (`None` on the column path).
+    pub fn sparse_stats(&self) -> Option<crate::linalg::SparseStats> {
+        self.solver.sparse_stats()
     }
 
     /// Size of the last accepted step \[s\] (0 before the first).
@@ -1118,7 +1163,7 @@ fn assemble_jacobian(
     match (solver, freeze) {
         (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
-        (LinearSolver::Sparse(s), false) => disc.assemble(x, bdf, ws, r, s),
-        (LinearSolver::Sparse(s), true) => disc.freeze_and_assemble(x, bdf, ws, r, s),
+        (LinearSolver::Sparse(s), false) => disc.assemble(x, bdf, ws, r, s.as_mut()),
+        (LinearSolver::Sparse(s), true) => disc.freeze_and_assemble(x, bdf, ws, r, s.as_mut()),
     }
 }

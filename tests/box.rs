@@ -1,0 +1,243 @@
+//! The general (2-D) path against the column and against exact states: a
+//! periodic row of identical columns is the column, a closed box holding
+//! only fluid or a horizontal settled bed stays at rest, and a tilted
+//! closed box conserves its grains.
+
+mod common;
+
+use common::run;
+use dilatant::case::Case;
+use dilatant::mesh::{Axis, Grid};
+use dilatant::numerics::{Linear, Numerics};
+use dilatant::simulation::{Outcome, Simulation, tile_column};
+use dilatant::solver::discretisation::Discretisation;
+use dilatant::solver::init::{state_from_rows, static_bed};
+use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS};
+use dilatant::solver::stepper::Stepper;
+
+/// A case with `sets`, and its column's state at the tilt (static bed).
+fn tilt_state(sets: &[&str]) -> (Simulation, Vec<f64>) {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let case = Case::parse("", "test", "test", &sets).expect("valid case");
+    let sim = Simulation::new(case);
+    let phi_pl0 = sim.plastic_fraction().expect("φ0 reachable");
+    let column = &sim.settle_grid;
+    let g = sim.case.physics.gravity;
+    let rows = static_bed(column, &sim.closures, phi_pl0, sim.case.bed.grain_volume, g);
+    let x = state_from_rows(&Layout::new(column), &rows, phi_pl0);
+    (sim, x)
+}
+
+fn tilted(sim: &Simulation, grid: Grid, numerics: &Numerics) -> Discretisation {
+    Discretisation::new(
+        grid,
+        sim.closures.clone(),
+        sim.case.tilted_gravity(),
+        true,
+        numerics,
+    )
+}
+
+fn grains(d: &Discretisation, x: &[f64]) -> f64 {
+    let l = d.layout;
+    let mut v = 0.0;
+    for j in 0..l.ny {
+        for i in 0..l.nx {
+            v += x[l.idx(i, j, PHI)] * d.grid.volume(i, j);
+        }
+    }
+    v
+}
+
+fn refs(v: &[String]) -> Vec<&str> {
+    v.iter().map(|s| s.as_str()).collect()
+}
+
+/// The numeric time-series columns of a run's samples. Ī_v is left out: its
+/// bed-surface cell takes up to a third of it, and there ‖D^s‖ reads the
+/// particle velocity of the nearly empty cell above, which the solution
+/// does not determine (it differs by 3× between the two paths at t = 0.5 s).
+fn series(out: &Outcome) -> Vec<Vec<f64>> {
+    let nan = f64::NAN;
+    out.samples
+        .iter()
+        .map(|q| {
+            vec![
+                q.h_bed.unwrap_or(nan),
+                q.u_surf.unwrap_or(nan),
+                q.phi_mean.unwrap_or(nan),
+                q.p_bottom,
+                q.p_bottom_cell5,
+                q.grain_volume,
+            ]
+        })
+        .collect()
+}
+
+/// Three periodic columns of the same bed (the general path: x-fluxes,
+/// x-stresses, corners, the sparse solver) give the column's time series
+/// (the flat-x shortcut, the banded solver) within the time-step
+/// tolerance, each series to 1e-3 of its largest magnitude (10 × the
+/// tolerance), for both closure sets and a loose and a dense bed. Their
+/// residuals and Jacobians agree to round-off on any x-uniform state
+/// (tests/jacobian.rs); the trajectories part at round-off level and the
+/// stiff bed surface amplifies it (docs/NUMERICS.md §10), so the adaptive
+/// steps are not the same.
+#[test]
+fn a_periodic_row_of_columns_is_the_column() {
+    for (closures, phi0) in [
+        ("sedfoam", "0.592"),
+        ("paper", "0.592"),
+        ("sedfoam", "0.566"),
+    ] {
+        let base = [
+            format!("closures={closures}"),
+            format!("bed.phi0={phi0}"),
+            "mesh.cells_y=60".to_string(),
+            "time.end=5".to_string(),
+            "time.sample_interval=0.25".to_string(),
+            "time.profiles=[]".to_string(),
+        ];
+        let mut wide = base.to_vec();
+        wide.push("mesh.cells_x=3".into());
+        wide.push("mesh.length=9e-4".into());
+        let (_, a) = run(&refs(&base));
+        let (sim, b) = run(&refs(&wide));
+        assert_eq!(sim.diagnosed_column(), 1);
+        let (sa, sb) = (series(&a), series(&b));
+        assert_eq!(sa.len(), sb.len());
+        let mut worst = 0.0f64;
+        for q in 0..sa[0].len() {
+            let big = sa.iter().map(|r| r[q].abs()).fold(0.0, f64::max);
+            assert!(big > 0.0, "{closures}: series {q} is zero");
+            for (k, (ra, rb)) in sa.iter().zip(&sb).enumerate() {
+                let d = (ra[q] - rb[q]).abs() / big;
+                assert!(
+                    d <= 1e-3,
+                    "{closures}, φ0 = {phi0}: series {q} at row {k}: {} against the \
+                     column's {} ({d:e} of its largest)",
+                    rb[q],
+                    ra[q]
+                );
+                worst = worst.max(d);
+            }
+        }
+        let change = (b.grain_volume_final - b.grain_volume_initial).abs() / b.grain_volume_initial;
+        assert!(change < 1e-12, "{closures}: grain volume {change:e}");
+        eprintln!(
+            "{closures}, φ0 = {phi0}: steps {} / {}, series within {worst:e} of their largest",
+            a.stats.steps, b.stats.steps
+        );
+    }
+}
+
+/// A closed tilted box of clear fluid: nothing drives a flow (the grains
+/// carry the buoyant weight; p is the excess over the fluid's hydrostatics).
+#[test]
+fn a_closed_tilted_box_of_fluid_stays_at_rest() {
+    let (sim, _) = tilt_state(&["bed.phi0=0.592", "mesh.cells_y=60"]);
+    let grid = Grid {
+        x: Axis::graded_both_ends(6, 0.02, 2.0, false),
+        y: Axis::graded(8, 0.01, 2.0, false),
+    };
+    let opts = sim.case.solver.clone();
+    let l = Layout::new(&grid);
+    let mut x = vec![0.0; l.len()];
+    for k in (PHI_PL..l.len()).step_by(NV) {
+        x[k] = 0.57;
+    }
+    let mut s = Stepper::new(tilted(&sim, grid, &opts), opts, 0.0, x);
+    while s.t < 10.0 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    for k in 0..l.len() {
+        let (i, j, var) = l.locate(k);
+        let bound = match var {
+            US | UF | VS | VF => 1e-15,
+            P => 1e-10,
+            _ => f64::INFINITY,
+        };
+        assert!(
+            s.x[k].abs() <= bound,
+            "{} in cell ({i}, {j}) = {:e}",
+            NAMES[var],
+            s.x[k]
+        );
+        if var == PHI {
+            assert_eq!(s.x[k], 0.0);
+        }
+    }
+}
+
+/// A settled bed in a closed box at θ = 0 is a static equilibrium: the
+/// velocities stay at round-off and the fields do not move.
+#[test]
+fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
+    let (sim, x0) = tilt_state(&["bed.phi0=0.592", "mesh.cells_y=60"]);
+    let opts = sim.case.solver.clone();
+    let grid = Grid {
+        x: Axis::graded_both_ends(5, 0.01, 2.0, false),
+        y: sim.settle_grid.y.clone(),
+    };
+    let l = Layout::new(&grid);
+    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
+    let flat = [0.0, -sim.case.physics.gravity];
+    let d = Discretisation::new(grid, sim.closures.clone(), flat, false, &opts);
+    let mut s = Stepper::new(d, opts, 0.0, x.clone());
+    while s.t < 20.0 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    for (k, (now, then)) in s.x.iter().zip(&x).enumerate() {
+        let (i, j, var) = l.locate(k);
+        let moved = (now - then).abs();
+        let bound = match var {
+            US | UF | VS | VF => 1e-12,
+            PHI => 1e-12,
+            _ => 1e-6,
+        };
+        assert!(
+            moved <= bound,
+            "{} in cell ({i}, {j}) moved by {moved:e}",
+            NAMES[var]
+        );
+    }
+}
+
+/// A bed tilted to 25° in a closed box flows towards the lower wall; its
+/// grain volume is conserved to 1e-12 with the direct sparse solver and to
+/// 1e-10 with the Krylov path (GMRES on lagged factors, and the direct
+/// solves it falls back to).
+#[test]
+fn a_tilted_closed_box_conserves_its_grains() {
+    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
+    let grid = Grid {
+        x: Axis::graded_both_ends(6, 0.012, 2.0, false),
+        y: sim.settle_grid.y.clone(),
+    };
+    let l = Layout::new(&grid);
+    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
+    for (linear, bound) in [(Linear::Direct, 1e-12), (Linear::Krylov, 1e-10)] {
+        let opts = Numerics {
+            linear,
+            ..sim.case.solver.clone()
+        };
+        let mut s = Stepper::new(tilted(&sim, grid.clone(), &opts), opts, 0.0, x.clone());
+        let before = grains(&s.disc, &s.x);
+        while s.t < 2.0 {
+            s.step(f64::INFINITY).expect("steps");
+        }
+        let after = grains(&s.disc, &s.x);
+        let change = (after - before).abs() / before;
+        assert!(change < bound, "{linear:?}: relative change {change:e}");
+        // The bed has moved: down-slope grain velocity somewhere.
+        let umax = (0..l.len())
+            .step_by(NV)
+            .map(|b| s.x[b + US])
+            .fold(0.0f64, f64::max);
+        assert!(umax > 1e-6, "{linear:?}: largest u^s_x {umax:e}");
+        if linear == Linear::Krylov {
+            assert!(s.stats.krylov_iterations > 0, "{:?}", s.stats);
+        }
+        eprintln!("{linear:?}: {:?}, grain change {change:e}", s.stats);
+    }
+}
