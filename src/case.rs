@@ -331,6 +331,9 @@ pub struct TimeCase {
     pub sample_interval: f64,
     /// Simulated time between checkpoints (and output flushes) \[s\].
     pub checkpoint_interval: f64,
+    /// Interval of the along-slope series and the VTK fields of a grid
+    /// other than the column \[s\] (the column writes neither).
+    pub field_interval: f64,
 }
 
 impl Default for TimeCase {
@@ -340,6 +343,7 @@ impl Default for TimeCase {
             profiles: vec![],
             sample_interval: 0.05,
             checkpoint_interval: 60.0,
+            field_interval: 10.0,
         }
     }
 }
@@ -862,6 +866,10 @@ impl Case {
         );
         check(
             real("time.checkpoint_interval", t.checkpoint_interval, 1e-6, 1e7),
+            &[],
+        );
+        check(
+            real("time.field_interval", t.field_interval, 1e-6, 1e7),
             &[],
         );
         for (k, &tp) in t.profiles.iter().enumerate() {

@@ -75,6 +75,14 @@ pub struct Sample {
     pub dt: f64,
     /// Accepted steps after the tilt up to that step.
     pub steps: usize,
+    /// SedFoam's 2-D velocity probe: u^s_x 0.5 mm below the bed's height
+    /// at the tilt (h0, or h_bed where h0 is empty) \[m/s\].
+    #[serde(default)]
+    pub u_probe: Option<f64>,
+    /// SedFoam's 2-D pressure probe: p of the bottom cell minus p of the
+    /// first cell above that height with φ < φ_top \[Pa\].
+    #[serde(default)]
+    pub p_probe: Option<f64>,
 }
 
 /// Cell-centre profiles of one column (docs/OUTPUTS.md). Quantities of the
@@ -99,6 +107,38 @@ pub struct Profile {
     pub strain_rate: Vec<Option<f64>>,
     pub iv: Vec<Option<f64>>,
     pub delta: Vec<Option<f64>>,
+}
+
+/// The bed along the slope at one time: the surface of every x-column
+/// (`slope.csv`, `fronts.csv` of a run on a box, docs/OUTPUTS.md).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SlopeRow {
+    pub t: f64,
+    /// Centre of each column \[m\].
+    pub x: Vec<f64>,
+    /// h_bed of each column \[m\].
+    pub h_bed: Vec<Option<f64>>,
+    /// u_surf of each column \[m/s\].
+    pub u_surf: Vec<Option<f64>>,
+    /// The upper front: distance from the upper wall (x = 0) to where h_bed
+    /// first reaches half the reference height, linear between column
+    /// centres (0 when the first column reaches it; `None` when none does)
+    /// \[m\].
+    pub front: Option<f64>,
+    /// ∫φ dV / L \[m\].
+    pub grain_volume: f64,
+}
+
+/// Cell-centre fields of the whole grid at one time (VTK output), cells in
+/// the order i + nx j. Particle-phase values are NaN without grains.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FieldFrame {
+    pub t: f64,
+    pub x_faces: Vec<f64>,
+    pub y_faces: Vec<f64>,
+    pub scalars: Vec<(&'static str, Vec<f64>)>,
+    /// (name, x components, y components).
+    pub vectors: Vec<(&'static str, Vec<f64>, Vec<f64>)>,
 }
 
 /// The bed surface of a column.
@@ -180,7 +220,14 @@ pub struct Diagnostics {
     /// empty in the profiles.
     pub dry_phi: f64,
     pub scales: Scales,
+    /// Height of the probe of SedFoam's 2-D script, [`PROBE_DEPTH`] below
+    /// the bed's height at the tilt (NaN: none) \[m\].
+    pub probe_height: f64,
 }
+
+/// Depth of the velocity probe below the bed's height at the tilt
+/// (SedFoam's 2-D script: 0.5 mm below h0) \[m\].
+pub const PROBE_DEPTH: f64 = 5e-4;
 
 /// A state with its cell fields, ready for diagnostics.
 pub struct State<'a> {
@@ -200,7 +247,14 @@ impl Diagnostics {
             phi_top,
             dry_phi,
             scales,
+            probe_height: f64::NAN,
         }
+    }
+
+    /// The same, with the probe below `h0`, the bed's height at the tilt.
+    pub fn with_probe(mut self, h0: Option<f64>) -> Diagnostics {
+        self.probe_height = h0.map_or(f64::NAN, |h| h - PROBE_DEPTH);
+        self
     }
 
     /// φ of column `i`, by row.
@@ -283,6 +337,19 @@ impl Diagnostics {
             .filter(|&j| j > 0);
         let p_bottom = x[l.idx(i, 0, P)];
         let v = self.scales.velocity;
+        // SedFoam's 2-D probe: u^s_x at the fixed height (linear between
+        // the centres around it), and the basal p minus p in the first cell
+        // above the bed's height at the tilt that is looser than φ_top.
+        let yp = self.probe_height;
+        let u_probe = (yp.is_finite() && yp >= y.centre(0) && yp <= y.centre(ny - 1)).then(|| {
+            let k = (0..ny - 1)
+                .find(|&j| y.centre(j + 1) >= yp)
+                .expect("yp within the centres");
+            let w = (yp - y.centre(k)) / (y.centre(k + 1) - y.centre(k));
+            (1.0 - w) * us(k) + w * us(k + 1)
+        });
+        let above = (0..ny).find(|&j| y.centre(j) > yp + PROBE_DEPTH && phi[j] < self.phi_top);
+        let p_probe = above.map(|j| p_bottom - x[l.idx(i, j, P)]);
         Sample {
             t: s.t,
             t_star: s.t / self.scales.time,
@@ -301,6 +368,85 @@ impl Diagnostics {
             grain_volume: self.grain_volume(x),
             dt,
             steps,
+            u_probe,
+            p_probe,
+        }
+    }
+
+    /// The surface of every column, the upper front (relative to
+    /// `h_ref`, the bed height at the tilt) and the grain volume.
+    pub fn slope_row(&self, t: f64, x: &[f64], h_ref: f64) -> SlopeRow {
+        let nx = self.layout.nx;
+        let mut row = SlopeRow {
+            t,
+            x: (0..nx).map(|i| self.grid.x.centre(i)).collect(),
+            grain_volume: self.grain_volume(x),
+            ..SlopeRow::default()
+        };
+        for i in 0..nx {
+            let sf = surface(&self.grid.y, &self.column_phi(x, i));
+            row.h_bed.push(sf.map(|s| s.h));
+            row.u_surf
+                .push(sf.map(|s| self.centre_u(x, i, s.below, US)));
+        }
+        let half = 0.5 * h_ref;
+        let h = |i: usize| row.h_bed[i].unwrap_or(0.0);
+        row.front = (0..nx).find(|&i| h(i) >= half).map(|i| {
+            if i == 0 {
+                return 0.0;
+            }
+            let (x0, x1) = (self.grid.x.centre(i - 1), self.grid.x.centre(i));
+            x0 + (half - h(i - 1)) / (h(i) - h(i - 1)) * (x1 - x0)
+        });
+        row
+    }
+
+    /// The cell-centre fields of the whole grid.
+    pub fn fields(&self, s: &State) -> FieldFrame {
+        let (nx, ny) = (self.layout.nx, self.layout.ny);
+        let n = nx * ny;
+        let columns: Vec<Profile> = (0..nx).map(|i| self.profile(s, i)).collect();
+        let gather = |f: &dyn Fn(&Profile, usize) -> f64| -> Vec<f64> {
+            let mut v = Vec::with_capacity(n);
+            for j in 0..ny {
+                for p in &columns {
+                    v.push(f(p, j));
+                }
+            }
+            v
+        };
+        let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+        let mixture = |p: &Profile, j: usize, us: Option<f64>, uf: f64| {
+            p.phi[j] * us.unwrap_or(0.0) + (1.0 - p.phi[j]) * uf
+        };
+        FieldFrame {
+            t: s.t,
+            x_faces: self.grid.x.faces().to_vec(),
+            y_faces: self.grid.y.faces().to_vec(),
+            scalars: vec![
+                ("phi", gather(&|p, j| p.phi[j])),
+                ("p", gather(&|p, j| p.p[j])),
+                ("p_particle", gather(&|p, j| p.p_particle[j])),
+                ("phi_pl", gather(&|p, j| nan(p.phi_pl[j]))),
+                ("iv", gather(&|p, j| nan(p.iv[j]))),
+            ],
+            vectors: vec![
+                (
+                    "u_solid",
+                    gather(&|p, j| nan(p.us_x[j])),
+                    gather(&|p, j| nan(p.us_y[j])),
+                ),
+                (
+                    "u_fluid",
+                    gather(&|p, j| p.uf_x[j]),
+                    gather(&|p, j| p.uf_y[j]),
+                ),
+                (
+                    "u_mixture",
+                    gather(&|p, j| mixture(p, j, p.us_x[j], p.uf_x[j])),
+                    gather(&|p, j| mixture(p, j, p.us_y[j], p.uf_y[j])),
+                ),
+            ],
         }
     }
 

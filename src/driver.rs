@@ -10,6 +10,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::case::{Case, sanitise_name};
+use crate::diagnostics::FieldFrame;
 use crate::fmt::number;
 use crate::output::{CHECKPOINT_FILE, RunDir, RunDirError, Summary};
 use crate::simulation::{Checkpoint, Observer, RunError, Simulation, Stage, Stop};
@@ -210,6 +211,15 @@ impl Observer for Writer<'_> {
 
     fn warning(&mut self, message: &str) {
         self.monitor.warning(message);
+    }
+
+    fn fields(&mut self, index: usize, frame: &FieldFrame, times: &[f64]) -> Result<(), RunError> {
+        self.dir.write_fields(index, frame, times).map_err(|e| {
+            RunError::Io(format!(
+                "cannot write fields in {}: {e}",
+                self.dir.dir.display()
+            ))
+        })
     }
 }
 

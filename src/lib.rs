@@ -27,3 +27,4 @@ pub mod simulation;
 pub mod solver;
 pub mod steady;
 pub mod sweep;
+pub mod vtk;

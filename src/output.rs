@@ -14,12 +14,13 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::case::Case;
-use crate::diagnostics::{Profile, Sample};
+use crate::diagnostics::{FieldFrame, Profile, Sample, SlopeRow};
 use crate::simulation::{CHECKPOINT_VERSION, Checkpoint, Outcome, Simulation, Stop};
+use crate::vtk;
 
 /// Version of the output format: the files, their columns and their
 /// meaning (CHANGELOG.md lists what changed).
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// The git commit of the build (`unknown` outside a git checkout).
 pub const COMMIT: &str = env!("DILATANT_COMMIT");
@@ -28,7 +29,7 @@ pub const COMMIT: &str = env!("DILATANT_COMMIT");
 pub const SOURCE_HASH: &str = env!("DILATANT_SOURCE_HASH");
 
 /// Header of `timeseries.csv`.
-pub const TIMESERIES_HEADER: [&str; 17] = [
+pub const TIMESERIES_HEADER: [&str; 19] = [
     "t",
     "t_star",
     "h_bed",
@@ -46,6 +47,8 @@ pub const TIMESERIES_HEADER: [&str; 17] = [
     "grain_volume",
     "dt",
     "steps",
+    "u_probe",
+    "p_probe",
 ];
 
 /// Header of `profiles.csv` (long format: one row per time and cell).
@@ -134,6 +137,8 @@ fn timeseries_row(s: &Sample) -> Vec<String> {
         format!("{:e}", s.grain_volume),
         number(s.dt),
         s.steps.to_string(),
+        opt(s.u_probe),
+        opt(s.p_probe),
     ]
 }
 
@@ -161,6 +166,42 @@ fn profile_rows(p: &Profile) -> Vec<u8> {
             opt(p.delta[j]),
         ];
         out.extend(record(&row));
+    }
+    out
+}
+
+/// Directory of the VTK field frames in a run directory.
+pub const FIELDS_DIR: &str = "fields";
+
+fn field_file(index: usize) -> String {
+    format!("fields_{index:05}.vtr")
+}
+
+/// `slope.csv`: a row per time and x-column.
+pub fn slope_csv(rows: &[SlopeRow]) -> Vec<u8> {
+    let mut out = record(&["t", "x", "h_bed", "u_surf"].map(String::from));
+    for r in rows {
+        for (i, x) in r.x.iter().enumerate() {
+            out.extend(record(&[
+                number(r.t),
+                number(*x),
+                opt(r.h_bed[i]),
+                opt(r.u_surf[i]),
+            ]));
+        }
+    }
+    out
+}
+
+/// `fronts.csv`: a row per time.
+pub fn fronts_csv(rows: &[SlopeRow]) -> Vec<u8> {
+    let mut out = record(&["t", "x_front", "grain_volume"].map(String::from));
+    for r in rows {
+        out.extend(record(&[
+            number(r.t),
+            opt(r.front),
+            format!("{:e}", r.grain_volume),
+        ]));
     }
     out
 }
@@ -519,14 +560,43 @@ impl RunDir {
         let Some(run) = &cp.run else {
             return Ok(());
         };
-        self.write_series(&run.samples, &run.profiles)
+        self.write_series(&run.samples, &run.profiles, &run.slope)
     }
 
-    fn write_series(&self, samples: &[Sample], profiles: &[Profile]) -> std::io::Result<()> {
+    fn write_series(
+        &self,
+        samples: &[Sample],
+        profiles: &[Profile],
+        slope: &[SlopeRow],
+    ) -> std::io::Result<()> {
         let mut cache = self.cache.borrow_mut();
         let (ts, pr) = &mut *cache;
         write_atomic(&self.dir.join("timeseries.csv"), ts.timeseries(samples))?;
-        write_atomic(&self.dir.join("profiles.csv"), pr.profiles(profiles))
+        write_atomic(&self.dir.join("profiles.csv"), pr.profiles(profiles))?;
+        if slope.is_empty() {
+            return Ok(());
+        }
+        write_atomic(&self.dir.join("slope.csv"), &slope_csv(slope))?;
+        write_atomic(&self.dir.join("fronts.csv"), &fronts_csv(slope))
+    }
+
+    /// Writes field frame `index` (`fields/fields_<index>.vtr`) and the
+    /// collection `fields.pvd` of every frame so far.
+    pub fn write_fields(
+        &self,
+        index: usize,
+        frame: &FieldFrame,
+        times: &[f64],
+    ) -> std::io::Result<()> {
+        let dir = self.dir.join(FIELDS_DIR);
+        std::fs::create_dir_all(&dir)?;
+        write_atomic(&dir.join(field_file(index)), &vtk::rectilinear(frame))?;
+        let entries: Vec<(f64, String)> = times
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (t, format!("{FIELDS_DIR}/{}", field_file(k))))
+            .collect();
+        write_atomic(&self.dir.join("fields.pvd"), &vtk::collection(&entries))
     }
 
     pub fn write_case(&self, case: &Case) -> std::io::Result<()> {
@@ -544,7 +614,7 @@ impl RunDir {
         out: &Outcome,
         wall_seconds: f64,
     ) -> std::io::Result<Summary> {
-        self.write_series(&out.samples, &out.profiles)?;
+        self.write_series(&out.samples, &out.profiles, &out.slope)?;
         if matches!(out.stopped, Some(Stop::Failed { .. })) {
             write_atomic(
                 &self.dir.join("failure_state.csv"),

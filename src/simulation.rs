@@ -16,7 +16,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::case::{BedInit, Case};
 use crate::closures::Closures;
 use crate::diagnostics::{
-    Diagnostics, Profile, Sample, Scales, State, column_phi, paper_bed, surface,
+    Diagnostics, FieldFrame, Profile, Sample, Scales, SlopeRow, State, column_phi, paper_bed,
+    surface,
 };
 use crate::mesh::Grid;
 use crate::numerics::Numerics;
@@ -76,6 +77,10 @@ pub struct RunState {
     pub samples: Vec<Sample>,
     /// Profiles at the requested times (and t = 0) written so far.
     pub profiles: Vec<Profile>,
+    /// Along-slope rows at t = k × `time.field_interval` (grids other
+    /// than the column), one per VTK field frame.
+    #[serde(default)]
+    pub slope: Vec<SlopeRow>,
     /// k of the next regular time-series row.
     pub next_sample: u64,
     pub next_profile: usize,
@@ -116,6 +121,16 @@ pub trait Observer {
     fn progress(&mut self, _stage: Stage, _t: f64, _t_end: f64, _dt: f64) {}
     /// A warning, issued once.
     fn warning(&mut self, _message: &str) {}
+    /// The fields of a grid other than the column, frame `index` of the
+    /// run at `times[index]` (`times`: every frame so far).
+    fn fields(
+        &mut self,
+        _index: usize,
+        _frame: &FieldFrame,
+        _times: &[f64],
+    ) -> Result<(), RunError> {
+        Ok(())
+    }
 }
 
 /// An observer that ignores everything.
@@ -139,6 +154,8 @@ pub struct Outcome {
     pub samples: Vec<Sample>,
     /// Profiles at t = 0, the requested times and the end.
     pub profiles: Vec<Profile>,
+    /// Along-slope rows (grids other than the column).
+    pub slope: Vec<SlopeRow>,
     pub stats: Stats,
     pub grain_volume_initial: f64,
     pub grain_volume_final: f64,
@@ -420,8 +437,14 @@ impl Simulation {
         }
     }
 
-    fn diagnostics(&self, disc: &Discretisation, scales: Scales) -> Diagnostics {
+    fn diagnostics(
+        &self,
+        disc: &Discretisation,
+        scales: Scales,
+        initial: &InitialBed,
+    ) -> Diagnostics {
         Diagnostics::new(disc, self.case.bed.phi_top, self.numerics().dry_phi, scales)
+            .with_probe(initial.h0.or(initial.h_bed))
     }
 
     /// The time of regular time-series row k.
@@ -468,13 +491,14 @@ impl Simulation {
                     Err(stopped) => return Ok(stopped),
                 };
                 let scales = self.scales(&initial);
-                let diag = self.diagnostics(&stepper.disc, scales);
+                let diag = self.diagnostics(&stepper.disc, scales, &initial);
                 let mut run = RunState {
                     initial,
                     scales,
                     grain_volume_initial: diag.grain_volume(&stepper.x),
                     samples: Vec::new(),
                     profiles: Vec::new(),
+                    slope: Vec::new(),
                     next_sample: 0,
                     next_profile: 0,
                     next_checkpoint: self.case.time.checkpoint_interval,
@@ -531,13 +555,13 @@ impl Simulation {
             }
         };
         run.t_end = t_end;
-        let diag = self.diagnostics(&stepper.disc, run.scales);
+        let diag = self.diagnostics(&stepper.disc, run.scales, &run.initial);
         let mut out = Emitter {
             ws: Workspace::new(&self.grid),
             buf: vec![0.0; stepper.x.len()],
             profile_times: self.profile_times(),
         };
-        self.emit(&mut out, &diag, &stepper, &mut run, observer);
+        self.emit(&mut out, &diag, &stepper, &mut run, observer)?;
         let mut stopped = None;
         while stepper.t < t_end {
             if self.interrupt.load(Ordering::Relaxed) {
@@ -552,7 +576,7 @@ impl Simulation {
                 break;
             }
             observer.progress(Stage::Avalanche, stepper.t, t_end, stepper.dt);
-            self.emit(&mut out, &diag, &stepper, &mut run, observer);
+            self.emit(&mut out, &diag, &stepper, &mut run, observer)?;
             if stepper.t < t_end && stepper.t >= run.next_checkpoint {
                 while run.next_checkpoint <= stepper.t {
                     run.next_checkpoint += self.case.time.checkpoint_interval;
@@ -590,6 +614,7 @@ impl Simulation {
             scales: run.scales,
             samples,
             profiles,
+            slope: run.slope,
             stats: stepper.stats,
             grain_volume_initial: run.grain_volume_initial,
             grain_volume_final: diag.grain_volume(&x_end),
@@ -644,7 +669,7 @@ impl Simulation {
         stepper: &Stepper,
         run: &mut RunState,
         observer: &mut dyn Observer,
-    ) {
+    ) -> Result<(), RunError> {
         let reach = stepper.t.min(self.case.time.end);
         loop {
             let t = self.sample_time(run.next_sample);
@@ -685,6 +710,28 @@ impl Simulation {
                 .push(diag.profile(&state, self.diagnosed_column()));
             run.next_profile += 1;
         }
+        if self.grid.is_column() {
+            return Ok(());
+        }
+        loop {
+            let index = run.slope.len();
+            let t = decimal(index as f64 * self.case.time.field_interval);
+            if t > reach {
+                break;
+            }
+            let x = out.state_at(stepper, t).to_vec();
+            let fields = stepper.disc.cell_fields(&x, &mut out.ws, 0..self.grid.ny());
+            let state = State {
+                t,
+                x: &x,
+                fields: &fields,
+            };
+            let h_ref = run.initial.h_bed.unwrap_or(f64::NAN);
+            run.slope.push(diag.slope_row(t, &x, h_ref));
+            let times: Vec<f64> = run.slope.iter().map(|r| r.t).collect();
+            observer.fields(index, &diag.fields(&state), &times)?;
+        }
+        Ok(())
     }
 
     fn checkpoint(&self, stepper: &Stepper, run: &RunState, finished: bool) -> Checkpoint {
@@ -710,7 +757,7 @@ impl Simulation {
             settle_stats: stepper.stats,
         };
         let scales = self.scales(&initial);
-        let diag = self.diagnostics(&stepper.disc, scales);
+        let diag = self.diagnostics(&stepper.disc, scales, &initial);
         let fields = stepper.disc.cell_fields(
             &stepper.x,
             &mut Workspace::new(&self.settle_grid),
@@ -726,6 +773,7 @@ impl Simulation {
             scales,
             samples: Vec::new(),
             profiles: Vec::new(),
+            slope: Vec::new(),
             stats: Stats::default(),
             grain_volume_initial: f64::NAN,
             grain_volume_final: f64::NAN,

@@ -241,3 +241,129 @@ fn a_tilted_closed_box_conserves_its_grains() {
         eprintln!("{linear:?}: {:?}, grain change {change:e}", s.stats);
     }
 }
+
+/// A run on a small closed box writes the along-slope series and the VTK
+/// fields (every array the size of the grid, the collection listing every
+/// frame), and its loose bed thins at the upper wall and thickens at the
+/// lower one.
+#[test]
+fn a_box_run_writes_its_fields_and_the_bed_moves_down_slope() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = common::case_path("fig2_phi0_0.592.toml");
+    let sets = [
+        "bed.phi0=0.566",
+        "mesh.cells_x=6",
+        "mesh.length=0.012",
+        "mesh.x_boundary=\"walls\"",
+        "mesh.cells_y=60",
+        "time.end=2",
+        "time.field_interval=1",
+        "time.profiles=[]",
+    ];
+    let mut args = vec!["run", case.as_str(), "--out", "box", "--quiet"];
+    for s in &sets {
+        args.extend(["--set", s]);
+    }
+    let (code, _, err) = common::dilatant(&args, dir.path());
+    assert_eq!(code, 0, "{err}");
+    let run = dir.path().join("box");
+    let (nx, ny) = (6, 60);
+    // The collection and its frames.
+    let pvd = std::fs::read_to_string(run.join("fields.pvd")).unwrap();
+    let doc = roxmltree::Document::parse(&pvd).unwrap();
+    let frames: Vec<(String, String)> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("DataSet"))
+        .map(|n| {
+            (
+                n.attribute("timestep").unwrap().to_string(),
+                n.attribute("file").unwrap().to_string(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        frames.iter().map(|f| f.0.as_str()).collect::<Vec<_>>(),
+        ["0", "1", "2"]
+    );
+    for (_, file) in &frames {
+        let bytes = std::fs::read(run.join(file)).unwrap();
+        let marker = b"<AppendedData encoding=\"raw\">\n   _";
+        let at = bytes
+            .windows(marker.len())
+            .position(|w| w == marker)
+            .expect("appended data")
+            + marker.len();
+        let head = String::from_utf8(bytes[..at - marker.len()].to_vec()).unwrap();
+        let text = head + "</VTKFile>";
+        let doc = roxmltree::Document::parse(&text).unwrap();
+        let mut names = Vec::new();
+        for a in doc.descendants().filter(|n| n.has_tag_name("DataArray")) {
+            let Some(offset) = a.attribute("offset") else {
+                continue;
+            };
+            let name = a.attribute("Name").unwrap();
+            let comps: usize = a.attribute("NumberOfComponents").unwrap().parse().unwrap();
+            let values = match name {
+                "x" => nx + 1,
+                "y" => ny + 1,
+                "z" => 1,
+                _ => nx * ny * comps,
+            };
+            let k = at + offset.parse::<usize>().unwrap();
+            let size = u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap()) as usize;
+            assert_eq!(size, values * 8, "{file}: {name}");
+            names.push(name.to_string());
+        }
+        for want in [
+            "phi",
+            "p",
+            "p_particle",
+            "phi_pl",
+            "iv",
+            "u_solid",
+            "u_fluid",
+            "u_mixture",
+        ] {
+            assert!(names.iter().any(|n| n == want), "{file}: no {want}");
+        }
+    }
+    // The along-slope series: a row per time and column.
+    let slope = std::fs::read_to_string(run.join("slope.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = slope
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 3 * nx);
+    let h = |t: usize, i: usize| rows[t * nx + i][2];
+    assert!(h(2, 0) < h(0, 0), "no thinning at the upper wall");
+    assert!(h(2, nx - 1) > h(0, nx - 1), "no pile-up at the lower wall");
+    let fronts = std::fs::read_to_string(run.join("fronts.csv")).unwrap();
+    let m: Vec<f64> = fronts
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(m.len(), 3);
+    assert!(m.iter().all(|v| ((v - m[0]) / m[0]).abs() < 1e-12), "{m:?}");
+}
+
+/// SedFoam's 2-D probes on the column: the velocity probe, 0.5 mm below the
+/// bed's height at the tilt, is slower than the surface and moving; the
+/// pressure probe, basal p minus p just above the bed, is the basal excess
+/// pressure where the clear fluid above the bed carries none.
+#[test]
+fn the_probes_read_inside_the_bed_and_above_it() {
+    let (_, out) = run(&["bed.phi0=0.592", "mesh.cells_y=125", "time.end=20"]);
+    for s in out.samples.iter().filter(|s| s.t >= 1.0) {
+        let (u, us) = (s.u_probe.unwrap(), s.u_surf.unwrap());
+        assert!(u > 0.0 && u < us, "t = {}: u_probe {u} against u_surf {us}", s.t);
+        let p = s.p_probe.unwrap();
+        assert!(
+            (p - s.p_bottom).abs() < 0.01,
+            "t = {}: p_probe {p} against p_bottom {}",
+            s.t,
+            s.p_bottom
+        );
+    }
+}
