@@ -357,7 +357,11 @@ fn the_probes_read_inside_the_bed_and_above_it() {
     let (_, out) = run(&["bed.phi0=0.592", "mesh.cells_y=125", "time.end=20"]);
     for s in out.samples.iter().filter(|s| s.t >= 1.0) {
         let (u, us) = (s.u_probe.unwrap(), s.u_surf.unwrap());
-        assert!(u > 0.0 && u < us, "t = {}: u_probe {u} against u_surf {us}", s.t);
+        assert!(
+            u > 0.0 && u < us,
+            "t = {}: u_probe {u} against u_surf {us}",
+            s.t
+        );
         let p = s.p_probe.unwrap();
         assert!(
             (p - s.p_bottom).abs() < 0.01,
