@@ -21,7 +21,7 @@ use crate::diagnostics::{
 };
 use crate::mesh::Grid;
 use crate::numerics::Numerics;
-use crate::solver::discretisation::{Discretisation, Workspace};
+use crate::solver::discretisation::{CellFields, Discretisation, Workspace};
 use crate::solver::init::{Suspension, bed_for_phi0, state_from_rows, static_bed};
 use crate::solver::layout::{Layout, NV, UF, US};
 use crate::solver::stepper::{Stats, StepError, Stepper, StepperState, Trace};
@@ -699,8 +699,7 @@ impl Simulation {
             if t > reach {
                 break;
             }
-            let x = out.state_at(stepper, t).to_vec();
-            let fields = stepper.disc.cell_fields(&x, &mut out.ws, 0..self.grid.ny());
+            let (x, fields) = out.whole_state(stepper, t);
             let state = State {
                 t,
                 x: &x,
@@ -719,8 +718,7 @@ impl Simulation {
             if t > reach {
                 break;
             }
-            let x = out.state_at(stepper, t).to_vec();
-            let fields = stepper.disc.cell_fields(&x, &mut out.ws, 0..self.grid.ny());
+            let (x, fields) = out.whole_state(stepper, t);
             let state = State {
                 t,
                 x: &x,
@@ -857,5 +855,13 @@ impl Emitter {
             stepper.interpolate(t, &mut self.buf);
             &self.buf
         }
+    }
+
+    /// The state at time `t` and its cell fields in every row.
+    fn whole_state(&mut self, stepper: &Stepper, t: f64) -> (Vec<f64>, CellFields) {
+        let x = self.state_at(stepper, t).to_vec();
+        let rows = 0..stepper.disc.grid.ny();
+        let fields = stepper.disc.cell_fields(&x, &mut self.ws, rows);
+        (x, fields)
     }
 }
