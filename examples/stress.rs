@@ -6,8 +6,7 @@
 //! runs, seed 1). Prints one line per case and a summary: failures, the
 //! median and largest Newton iterations, and the slowest case.
 
-use dilatant::sampling::{Rng, Scope, StressFailure, random_case, stress_run};
-use std::sync::Mutex;
+use dilatant::sampling::{Rng, Scope, StressFailure, parallel_map, random_case, stress_run};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -17,45 +16,29 @@ fn main() {
     let cases: Vec<Vec<String>> = (0..runs)
         .map(|_| random_case(&mut rng, Scope::FULL))
         .collect();
-    let next = Mutex::new(0usize);
-    let results = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| {
-                loop {
-                    let k = {
-                        let mut n = next.lock().unwrap();
-                        let k = *n;
-                        *n += 1;
-                        k
-                    };
-                    let Some(sets) = cases.get(k) else { break };
-                    let r = stress_run(sets);
-                    match &r {
-                        Ok(run) => println!(
-                            "{k:4} ok {:6} steps {:7} its {:7.2} s  {}",
-                            run.steps,
-                            run.newton_iterations,
-                            run.wall_seconds,
-                            sets.join(" ")
-                        ),
-                        Err(StressFailure::Rejected(m)) => {
-                            println!(
-                                "{k:4} rejected: {}  {}",
-                                m.lines().next().unwrap_or(""),
-                                sets.join(" ")
-                            )
-                        }
-                        Err(StressFailure::Failed(m)) => {
-                            println!("{k:4} FAILED: {m}  {}", sets.join(" "))
-                        }
-                    }
-                    results.lock().unwrap().push((k, r));
-                }
-            });
+    let results: Vec<(usize, Result<_, StressFailure>)> = parallel_map(&cases, 2, |k, sets| {
+        let r = stress_run(sets);
+        match &r {
+            Ok(run) => println!(
+                "{k:4} ok {:6} steps {:7} its {:7.2} s  {}",
+                run.steps,
+                run.newton_iterations,
+                run.wall_seconds,
+                sets.join(" ")
+            ),
+            Err(StressFailure::Rejected(m)) => {
+                println!(
+                    "{k:4} rejected: {}  {}",
+                    m.lines().next().unwrap_or(""),
+                    sets.join(" ")
+                )
+            }
+            Err(StressFailure::Failed(m)) => {
+                println!("{k:4} FAILED: {m}  {}", sets.join(" "))
+            }
         }
+        (k, r)
     });
-    let results = results.into_inner().unwrap();
     let ok: Vec<_> = results
         .iter()
         .filter_map(|(k, r)| r.as_ref().ok().map(|r| (k, r)))

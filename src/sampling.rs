@@ -265,3 +265,33 @@ pub fn stress_run(sets: &[String]) -> Result<StressRun, StressFailure> {
         u_surf_final: u,
     })
 }
+
+/// `f(k, &items[k])` for every item on `threads` threads, each taking the
+/// next item when it is free; the results in the order of `items`.
+pub fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(usize, &T) -> R + Sync,
+) -> Vec<R> {
+    let next = std::sync::Mutex::new(0usize);
+    let results = std::sync::Mutex::new(Vec::with_capacity(items.len()));
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| {
+                loop {
+                    let k = {
+                        let mut n = next.lock().expect("no panic holds it");
+                        *n += 1;
+                        *n - 1
+                    };
+                    let Some(item) = items.get(k) else { break };
+                    let r = f(k, item);
+                    results.lock().expect("no panic holds it").push((k, r));
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().expect("the threads have ended");
+    results.sort_by_key(|(k, _)| *k);
+    results.into_iter().map(|(_, r)| r).collect()
+}

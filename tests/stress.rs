@@ -6,8 +6,7 @@
 //! `dilatant::sampling::stress_run`. The long sweep (300 runs of 600 s on
 //! the default mesh) is `cargo run --release --example stress`.
 
-use dilatant::sampling::{Rng, Scope, StressFailure, random_case, stress_run};
-use std::sync::Mutex;
+use dilatant::sampling::{Rng, Scope, StressFailure, parallel_map, random_case, stress_run};
 
 /// Accepted cases in the sample.
 const RUNS: usize = 60;
@@ -37,32 +36,15 @@ fn sixty_random_accepted_cases_finish_and_keep_the_invariants() {
         rejected < RUNS / 3,
         "{rejected} of the drawn cases were rejected"
     );
-    let next = Mutex::new(0usize);
-    let failures = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| {
-                loop {
-                    let k = {
-                        let mut n = next.lock().unwrap();
-                        *n += 1;
-                        *n - 1
-                    };
-                    let Some(sets) = cases.get(k) else { break };
-                    match stress_run(sets) {
-                        Ok(_) => {}
-                        Err(StressFailure::Rejected(m)) | Err(StressFailure::Failed(m)) => {
-                            failures
-                                .lock()
-                                .unwrap()
-                                .push(format!("case {k}: {m}\n  {}", sets.join(" ")));
-                        }
-                    }
-                }
-            });
+    let failures: Vec<String> = parallel_map(&cases, 2, |k, sets| match stress_run(sets) {
+        Ok(_) => None,
+        Err(StressFailure::Rejected(m)) | Err(StressFailure::Failed(m)) => {
+            Some(format!("case {k}: {m}\n  {}", sets.join(" ")))
         }
-    });
-    let failures = failures.into_inner().unwrap();
+    })
+    .into_iter()
+    .flatten()
+    .collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
