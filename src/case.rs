@@ -757,11 +757,11 @@ impl Case {
         );
         let m = &self.mesh;
         check(real("mesh.height", m.height, 1e-4, 10.0), &[]);
-        check(open_range("mesh.grading", m.grading, 0.1, 10.0), &[]);
+        check(open_range("mesh.grading", m.grading, 0.01, 100.0), &[]);
         check(integer("mesh.cells_y", m.cells_y, 1, 100_000), &[]);
         check(integer("mesh.cells_x", m.cells_x, 1, 100_000), &[]);
         check(real("mesh.length", m.length, 1e-5, 100.0), &[]);
-        check(open_range("mesh.grading_x", m.grading_x, 0.1, 10.0), &[]);
+        check(open_range("mesh.grading_x", m.grading_x, 0.01, 100.0), &[]);
         if m.x_boundary == XBoundary::Walls && m.cells_x < 2 {
             check(
                 Err((
@@ -791,7 +791,7 @@ impl Case {
         }
         let geometry_ok = integer("", m.cells_y, 1, 100_000).is_ok()
             && real("", m.height, 1e-4, 10.0).is_ok()
-            && open_range("", m.grading, 0.1, 10.0).is_ok();
+            && open_range("", m.grading, 0.01, 100.0).is_ok();
         // The bed is ~M/0.6 thick; the suspension of the settling stage ~M/0.55.
         check(
             open_range("bed.grain_volume", b.grain_volume, 0.0, 1.0),
@@ -827,14 +827,14 @@ impl Case {
         }
         let bed = b.grain_volume / 0.6;
         if geometry_ok && volume_ok {
-            let largest = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
+            // The cells inside the bed, the partly covered one by its fraction.
+            let cells: f64 = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
                 .faces()
                 .windows(2)
-                .map(|w| w[1] - w[0])
-                .fold(0.0, f64::max);
-            let cells = bed / largest;
+                .map(|w| ((bed - w[0]) / (w[1] - w[0])).clamp(0.0, 1.0))
+                .sum();
             if cells < MIN_BED_CELLS {
-                let need = (m.cells_y as f64 * MIN_BED_CELLS / cells).ceil();
+                let need = (m.cells_y as f64 * MIN_BED_CELLS / cells.max(1e-3)).ceil();
                 check(
                     Err((
                         "mesh.cells_y".into(),

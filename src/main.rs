@@ -126,11 +126,16 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250 cells.
+    /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250
+    /// cells; or, with --case, any case as it stands (e.g. a Hele-Shaw box)
     Bench {
-        /// Simulated time after the tilt [s].
-        #[arg(long, default_value_t = 600.0)]
-        end: f64,
+        /// Simulated time after the tilt [s]; with --case, the case's own
+        /// time.end unless given
+        #[arg(long)]
+        end: Option<f64>,
+        /// Benchmark this case file instead (no output is written)
+        #[arg(long, value_name = "FILE")]
+        case: Option<PathBuf>,
         /// Override a case key, as for `run` (e.g. `--set mesh.cells_y=125`).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
@@ -202,7 +207,7 @@ fn main() -> ExitCode {
             quiet,
         } => reproduce(out, jobs, quick, quiet),
         Command::Plot { dir, out } => plot(&dir, out),
-        Command::Bench { end, set } => bench(end, &set),
+        Command::Bench { end, case, set } => bench(end, case.as_deref(), &set),
     }
 }
 
@@ -413,30 +418,40 @@ fn finish(report: Result<driver::Report, RunError>, progress: Progress, quiet: b
         Some(Stop::Failed { error, stage }) => {
             eprintln!(
                 "error: the run failed in the {stage:?} stage: {error}\n  \
-                 state at failure: {dir}/failure_state.csv (last good state: {dir}/checkpoint.json)"
+                 state at failure: {dir}/failure_state.csv (a box: also failure_state.vtr; \
+                 last good state: {dir}/checkpoint.json)"
             );
             ExitCode::from(1)
         }
     }
 }
 
-fn bench(end: f64, set: &[String]) -> ExitCode {
-    let mut overrides = vec![
-        format!("time.end={end}"),
-        "time.profiles=[]".into(),
-        "bed.init=settle".into(),
-    ];
+fn bench(end: Option<f64>, file: Option<&Path>, set: &[String]) -> ExitCode {
+    let mut overrides = vec!["time.profiles=[]".to_string()];
+    let (text, origin) = match file {
+        None => {
+            overrides.push("bed.init=settle".into());
+            overrides.push(format!("time.end={}", end.unwrap_or(600.0)));
+            (
+                BENCH_CASE.to_string(),
+                "cases/fig2_phi0_0.592.toml".to_string(),
+            )
+        }
+        Some(path) => match std::fs::read_to_string(path) {
+            Ok(t) => {
+                overrides.extend(end.map(|e| format!("time.end={e}")));
+                (t, path.display().to_string())
+            }
+            Err(e) => return bad_input(&format!("{}: {e}", path.display())),
+        },
+    };
     overrides.extend(set.iter().cloned());
-    let case = match Case::parse(
-        BENCH_CASE,
-        "cases/fig2_phi0_0.592.toml",
-        "bench",
-        &overrides,
-    ) {
+    let case = match Case::parse(&text, &origin, "bench", &overrides) {
         Ok(c) => c,
         Err(e) => return bad_input(&e.to_string()),
     };
-    let cells = case.mesh.cells_y;
+    let end = case.time.end;
+    let cells = case.mesh.cells_y * case.mesh.cells_x;
     let sim = Simulation::new(case);
     let start = Instant::now();
     let outcome = match sim.run(&mut Silent) {
@@ -447,9 +462,13 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
     let total = outcome.stats.plus(&outcome.initial.settle_stats);
     let steps = total.steps;
     let rejected = total.rejected_error + total.rejected_newton;
+    let settling = match sim.case.bed.init {
+        dilatant::case::BedInit::Settle => format!("settling {} s + ", sim.case.bed.settle_time),
+        _ => "static bed + ".into(),
+    };
     println!(
-        "bench fig2 φ0=0.592, {cells} cells, settling {} s + {end} s avalanche",
-        sim.case.bed.settle_time
+        "bench {origin}, {} × {} = {cells} cells, {settling}{end} s avalanche",
+        sim.case.mesh.cells_x, sim.case.mesh.cells_y
     );
     println!(
         "wall {wall:.3} s; steps {steps} ({} settling), {rejected} rejected; \
@@ -463,6 +482,17 @@ fn bench(end: f64, set: &[String]) -> ExitCode {
         total.window_residuals,
         wall * 1e9 / (steps as f64 * cells as f64),
         wall * 1e9 / (total.newton_iterations as f64 * cells as f64)
+    );
+    println!(
+        "time: assembly {:.3} s, linear solves {:.3} s (factorisations {:.3} s, {} of them; \
+         {} Krylov iterations, {} fallbacks), other {:.3} s",
+        total.assembly_ns as f64 * 1e-9,
+        total.linear_ns as f64 * 1e-9,
+        total.factorisation_ns as f64 * 1e-9,
+        total.factorisations,
+        total.krylov_iterations,
+        total.krylov_fallbacks,
+        wall - (total.assembly_ns + total.linear_ns) as f64 * 1e-9
     );
     let p_min = outcome
         .samples

@@ -67,6 +67,11 @@ pub struct Numerics {
     /// instead of assembling it (§4). Off: every row is assembled and
     /// factored at every iteration. Single columns only.
     pub reuse_clear_fluid: bool,
+    /// Include the pore pressure in the local error test (after a stage's
+    /// first two steps, §5). A box's cases turn it off: there p is the
+    /// multiplier of the mixture's volume constraint in two directions,
+    /// known only to O(1/h) times the velocities' precision (§12).
+    pub pressure_error: bool,
 
     // Linear solver (§12).
     /// How the Newton systems are solved: `"auto"` (the block-banded LU on
@@ -129,6 +134,7 @@ impl Default for Numerics {
             rescue_max_level: 3,
             rescue_hold_steps: 50,
             reuse_clear_fluid: true,
+            pressure_error: true,
             linear: Linear::Auto,
             krylov_tolerance: 1e-10,
             krylov_max_iter: 30,

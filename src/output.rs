@@ -331,6 +331,11 @@ pub struct Summary {
     pub krylov_fallbacks: usize,
     /// Wall-clock seconds of the whole run, over all its legs.
     pub wall_seconds: f64,
+    /// Of the last leg's wall time: residual and Jacobian assembly, linear
+    /// solves (factorisations included), sparse numeric factorisations.
+    pub assembly_seconds: f64,
+    pub linear_seconds: f64,
+    pub factorisation_seconds: f64,
     pub time_scale: f64,
     pub velocity_scale: f64,
     pub pressure_scale: f64,
@@ -417,6 +422,9 @@ impl Summary {
             krylov_iterations: out.stats.krylov_iterations,
             krylov_fallbacks: out.stats.krylov_fallbacks,
             wall_seconds,
+            assembly_seconds: out.stats.assembly_ns as f64 * 1e-9,
+            linear_seconds: out.stats.linear_ns as f64 * 1e-9,
+            factorisation_seconds: out.stats.factorisation_ns as f64 * 1e-9,
             time_scale: out.scales.time,
             velocity_scale: v,
             pressure_scale: out.scales.pressure,
@@ -607,7 +615,8 @@ impl RunDir {
     }
 
     /// Writes the time series, profiles and summary; on failure also the
-    /// last good state as `failure_state.csv`.
+    /// last good state as `failure_state.csv` (the diagnosed column) and,
+    /// for a box, `failure_state.vtr` (the whole grid).
     pub fn write_outcome(
         &self,
         sim: &Simulation,
@@ -620,6 +629,12 @@ impl RunDir {
                 &self.dir.join("failure_state.csv"),
                 &profiles_csv(std::slice::from_ref(&out.final_profile)),
             )?;
+            if let Some(frame) = &out.failure_fields {
+                write_atomic(
+                    &self.dir.join("failure_state.vtr"),
+                    &vtk::rectilinear(frame),
+                )?;
+            }
         }
         let summary = Summary::new(sim, out, wall_seconds);
         let json = serde_json::to_string_pretty(&summary).expect("plain data") + "\n";

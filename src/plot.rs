@@ -55,6 +55,8 @@ pub struct Panel {
     /// Where the legend goes.
     pub legend: Legend,
     pub series: Vec<Series>,
+    /// A field drawn under the series (linear axes only).
+    pub map: Option<FieldMap>,
 }
 
 /// Corner of the legend.
@@ -96,6 +98,12 @@ pub fn sequential(k: usize, n: usize) -> RGBColor {
     if n <= PALETTE.len() {
         return PALETTE[k % PALETTE.len()];
     }
+    viridis(k as f64 / (n - 1) as f64)
+}
+
+/// The colour of `s` in [0, 1] (clamped) on the dark-blue-to-yellow scale
+/// of [`sequential`].
+pub fn viridis(s: f64) -> RGBColor {
     const STOPS: [(f64, f64, f64); 5] = [
         (68.0, 1.0, 84.0),
         (59.0, 82.0, 139.0),
@@ -103,12 +111,54 @@ pub fn sequential(k: usize, n: usize) -> RGBColor {
         (94.0, 201.0, 98.0),
         (253.0, 231.0, 37.0),
     ];
-    let s = k as f64 / (n - 1) as f64 * (STOPS.len() - 1) as f64;
+    let s = s.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
     let i = (s.floor() as usize).min(STOPS.len() - 2);
     let w = s - i as f64;
     let mix = |a: f64, b: f64| ((1.0 - w) * a + w * b).round() as u8;
     let (a, b) = (STOPS[i], STOPS[i + 1]);
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// The colour of `s` in [-1, 1] (clamped) on a blue–white–red scale.
+pub fn diverging(s: f64) -> RGBColor {
+    let s = s.clamp(-1.0, 1.0);
+    let (end, w) = if s < 0.0 {
+        ((33.0, 102.0, 172.0), -s)
+    } else {
+        ((178.0, 24.0, 43.0), s)
+    };
+    let mix = |a: f64| ((1.0 - w) * 247.0 + w * a).round() as u8;
+    RGBColor(mix(end.0), mix(end.1), mix(end.2))
+}
+
+/// An arrow: (tail, head) in axis units.
+pub type Arrow = ((f64, f64), (f64, f64));
+
+/// A cell field drawn under a panel's series: each cell of a rectilinear
+/// grid filled with the colour of its value, and arrows on top.
+#[derive(Clone, Debug)]
+pub struct FieldMap {
+    pub x_faces: Vec<f64>,
+    pub y_faces: Vec<f64>,
+    /// A value per cell, x fastest; NaN cells are left blank.
+    pub values: Vec<f64>,
+    /// The values at the two ends of the colour scale.
+    pub range: (f64, f64),
+    /// Blue–white–red, white at the middle of `range`; else viridis.
+    pub diverging: bool,
+    pub arrows: Vec<Arrow>,
+}
+
+impl FieldMap {
+    fn colour(&self, v: f64) -> RGBColor {
+        let (lo, hi) = self.range;
+        let s = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+        if self.diverging {
+            diverging(2.0 * s - 1.0)
+        } else {
+            viridis(s)
+        }
+    }
 }
 
 /// Black, for experiments and analytic lines.
@@ -250,6 +300,9 @@ where
         .light_line_style(WHITE.mix(0.0))
         .draw()
         .map_err(|e| err(&e))?;
+    if let Some(map) = &panel.map {
+        draw_map(&mut chart, map).map_err(|e| err(&e))?;
+    }
     let mut labelled = false;
     for s in &panel.series {
         let color = s.color;
@@ -299,6 +352,70 @@ where
                 Legend::LowerLeft | Legend::Hidden => SeriesLabelPosition::LowerLeft,
             })
             .draw()
+            .map_err(|e| err(&e))?;
+    }
+    Ok(())
+}
+
+/// The cells of `map` and its arrows (heads two strokes at ±25°, in pixels).
+fn draw_map<DB, X, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    map: &FieldMap,
+) -> Result<(), String>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let err = |e: &dyn std::fmt::Display| e.to_string();
+    let nx = map.x_faces.len() - 1;
+    let cells = (0..map.values.len()).filter_map(|k| {
+        let (i, j) = (k % nx, k / nx);
+        let v = map.values[k];
+        v.is_finite().then(|| {
+            Rectangle::new(
+                [
+                    (map.x_faces[i], map.y_faces[j]),
+                    (map.x_faces[i + 1], map.y_faces[j + 1]),
+                ],
+                map.colour(v).filled(),
+            )
+        })
+    });
+    chart.draw_series(cells).map_err(|e| err(&e))?;
+    let area = chart.plotting_area();
+    let base = area.get_base_pixel();
+    let pixel = |p: (f64, f64)| {
+        let (x, y) = area.map_coordinate(&p);
+        ((x - base.0) as f64, (y - base.1) as f64)
+    };
+    let pixels = area.strip_coord_spec();
+    for &(tail, head) in &map.arrows {
+        let (a, b) = (pixel(tail), pixel(head));
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let len = dx.hypot(dy);
+        if len < 1.0 {
+            continue;
+        }
+        let (ux, uy) = (dx / len, dy / len);
+        let h = (0.3 * len).clamp(2.0, 6.0);
+        let (c, s) = (25f64.to_radians().cos(), 25f64.to_radians().sin());
+        let wing = |sign: f64| {
+            let (wx, wy) = (ux * c - sign * uy * s, sign * ux * s + uy * c);
+            ((b.0 - h * wx) as i32, (b.1 - h * wy) as i32)
+        };
+        let head = (b.0 as i32, b.1 as i32);
+        pixels
+            .draw(&PathElement::new(
+                vec![(a.0 as i32, a.1 as i32), head],
+                INK.stroke_width(1),
+            ))
+            .map_err(|e| err(&e))?;
+        pixels
+            .draw(&PathElement::new(
+                vec![wing(1.0), head, wing(-1.0)],
+                INK.stroke_width(1),
+            ))
             .map_err(|e| err(&e))?;
     }
     Ok(())

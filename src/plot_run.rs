@@ -5,8 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::plot::{self, Figure, INK, Legend, Mark, Panel, Series};
-use crate::results::{Run, experiment};
+use crate::plot::{self, Arrow, FieldMap, Figure, INK, Legend, Mark, Panel, Series};
+use crate::results::{Run, Table, experiment};
+use crate::vtk;
 
 /// Why a directory could not be plotted.
 #[derive(Debug)]
@@ -35,7 +36,11 @@ pub fn plot_dir(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, PlotError> {
         sweep_figures(dir, &text)?
     } else {
         let run = Run::load(dir).map_err(PlotError::Input)?;
-        run_figures(&run, &run_label(&run))
+        let mut figures = run_figures(&run, &run_label(&run));
+        if !run.case.mesh.is_column() {
+            figures.extend(box_figures(&run)?);
+        }
+        figures
     };
     let mut files = Vec::new();
     for (name, fig) in figures {
@@ -123,6 +128,303 @@ fn run_figures(run: &Run, label: &str) -> Vec<(String, Figure)> {
         ("timeseries".into(), timeseries),
         ("profiles".into(), profiles),
     ]
+}
+
+/// Frames of a box's fields drawn by [`box_figures`].
+const BOX_FRAMES: usize = 4;
+
+/// Arrows along x in a field map.
+const ARROWS_X: usize = 40;
+
+/// The figures of a box (paper figures 13–17): the packing with the
+/// mixture velocity and the pore pressure at up to [`BOX_FRAMES`] times
+/// (`box_fields`); the bed along the slope, the upper front and the
+/// probe (`box_slope`).
+fn box_figures(run: &Run) -> Result<Vec<(String, Figure)>, PlotError> {
+    let input = |path: &Path, e: &dyn std::fmt::Display| {
+        PlotError::Input(format!("{}: {e}", path.display()))
+    };
+    let pvd = run.dir.join("fields.pvd");
+    let entries =
+        vtk::read_collection(&std::fs::read_to_string(&pvd).map_err(|e| input(&pvd, &e))?);
+    // Evenly spread over the frames written, the last one included.
+    let n = entries.len();
+    let mut picks: Vec<usize> = (0..BOX_FRAMES.min(n))
+        .map(|k| {
+            if BOX_FRAMES.min(n) == 1 {
+                n - 1
+            } else {
+                (k * (n - 1)) / (BOX_FRAMES.min(n) - 1)
+            }
+        })
+        .collect();
+    picks.dedup();
+    let mut frames = Vec::new();
+    for k in picks {
+        let path = run.dir.join(&entries[k].1);
+        let bytes = std::fs::read(&path).map_err(|e| input(&path, &e))?;
+        frames.push(vtk::read_rectilinear(&bytes).map_err(|e| input(&path, &e))?);
+    }
+    let h0 = run.num("h0");
+    let top = (4.0 * h0).min(run.case.mesh.height);
+    // One pressure scale for every frame: the largest |p| in the view.
+    let in_view = |f: &vtk::Frame, k: usize| f.y_faces[k / f.nx()] < top;
+    let p_big = frames
+        .iter()
+        .flat_map(|f| {
+            let p = f.component("p", 0).unwrap_or_default();
+            (0..p.len())
+                .filter(|&k| in_view(f, k))
+                .map(move |k| p[k].abs())
+        })
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-12);
+    // The packing from just below the surface threshold to random close
+    // packing: the bed's variations, not the fluid's zero, take the scale.
+    let (phi_lo, phi_max) = (run.case.bed.phi_top - 0.05, run.case.contact.phi_rcp);
+    let mut panels = Vec::new();
+    for f in &frames {
+        let (phi, p) = (
+            f.component("phi", 0).unwrap_or_default(),
+            f.component("p", 0).unwrap_or_default(),
+        );
+        let y_mm: Vec<f64> = f.y_faces.iter().map(|y| y * 1e3).collect();
+        let (arrows, u_big) = mixture_arrows(f, top);
+        let frame_panel = |title: String, values: Vec<f64>, range, diverging, arrows| Panel {
+            title,
+            x_label: "x [m] (down the slope)".into(),
+            y_label: "y [mm]".into(),
+            x_range: Some((f.x_faces[0], f.x_faces[f.nx()])),
+            y_range: Some((0.0, top * 1e3)),
+            legend: Legend::Hidden,
+            map: Some(FieldMap {
+                x_faces: f.x_faces.clone(),
+                y_faces: y_mm.clone(),
+                values,
+                range,
+                diverging,
+                arrows,
+            }),
+            ..Panel::default()
+        };
+        panels.push(frame_panel(
+            format!(
+                "φ ({} dark … {phi_max} light) at t = {} s; arrows φu^s + (1−φ)u^f, longest {} mm/s",
+                plot::tick(phi_lo),
+                plot::tick(f.t),
+                plot::tick(u_big * 1e3)
+            ),
+            phi,
+            (phi_lo, phi_max),
+            false,
+            arrows,
+        ));
+        panels.push(frame_panel(
+            format!(
+                "p at t = {} s (blue −{} … red +{} Pa)",
+                plot::tick(f.t),
+                plot::tick(p_big),
+                plot::tick(p_big)
+            ),
+            p,
+            (-p_big, p_big),
+            true,
+            Vec::new(),
+        ));
+    }
+    let fields = Figure {
+        panels,
+        columns: 2,
+        panel_size: (900, 300),
+    };
+    let slope_path = run.dir.join("slope.csv");
+    let fronts_path = run.dir.join("fronts.csv");
+    let slope =
+        Table::parse(&std::fs::read_to_string(&slope_path).map_err(|e| input(&slope_path, &e))?);
+    let fronts =
+        Table::parse(&std::fs::read_to_string(&fronts_path).map_err(|e| input(&fronts_path, &e))?);
+    Ok(vec![
+        ("box_fields".into(), fields),
+        ("box_slope".into(), slope_figure(run, &slope, &fronts)),
+    ])
+}
+
+/// Mixture-velocity arrows of frame `f` below `top`: about [`ARROWS_X`]
+/// along x and six rows up to `top`, their pixel vectors parallel to the
+/// velocity (x and y pixel scales differ); and the largest speed drawn.
+fn mixture_arrows(f: &vtk::Frame, top: f64) -> (Vec<Arrow>, f64) {
+    let (nx, ny) = (f.nx(), f.ny());
+    let (ux, uy) = (
+        f.component("u_mixture", 0).unwrap_or_default(),
+        f.component("u_mixture", 1).unwrap_or_default(),
+    );
+    if ux.len() != nx * ny {
+        return (Vec::new(), 0.0);
+    }
+    let length = f.x_faces[nx] - f.x_faces[0];
+    let centre = |faces: &[f64], i: usize| 0.5 * (faces[i] + faces[i + 1]);
+    // Anchors evenly spaced in x and y; each takes its nearest cell.
+    let nearest = |faces: &[f64], v: f64| {
+        (0..faces.len() - 1)
+            .min_by(|&a, &b| {
+                (centre(faces, a) - v)
+                    .abs()
+                    .total_cmp(&(centre(faces, b) - v).abs())
+            })
+            .unwrap_or(0)
+    };
+    let mut cells = Vec::new();
+    for a in 0..ARROWS_X {
+        let x = f.x_faces[0] + (a as f64 + 0.5) * length / ARROWS_X as f64;
+        for b in 0..6 {
+            let y = (b as f64 + 0.5) * top / 6.0;
+            cells.push((nearest(&f.x_faces, x), nearest(&f.y_faces, y)));
+        }
+    }
+    let big = cells
+        .iter()
+        .map(|&(i, j)| ux[j * nx + i].hypot(uy[j * nx + i]))
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    if big == 0.0 {
+        return (Vec::new(), 0.0);
+    }
+    // The longest arrow: 0.8 of the anchor spacing along x. A panel is
+    // about 900 × 300 px with the axes spanning `length` and `top`.
+    let (px_x, px_y) = (800.0 / length, 220.0 / (top * 1e3));
+    let scale = 0.8 * 800.0 / ARROWS_X as f64 / big;
+    let arrows = cells
+        .iter()
+        .map(|&(i, j)| {
+            let (x, y) = (centre(&f.x_faces, i), centre(&f.y_faces, j) * 1e3);
+            let (u, v) = (ux[j * nx + i], uy[j * nx + i]);
+            let (dx, dy) = (u * scale / px_x, v * scale / px_y);
+            ((x - 0.5 * dx, y - 0.5 * dy), (x + 0.5 * dx, y + 0.5 * dy))
+        })
+        .filter(|(a, b)| a.0.is_finite() && b.0.is_finite() && a.1.is_finite() && b.1.is_finite())
+        .collect();
+    (arrows, big)
+}
+
+/// The bed along the slope (h_bed and u_surf of every x-column at each
+/// time of `slope.csv`), the upper front, and the probe (paper figure 15).
+fn slope_figure(run: &Run, slope: &Table, fronts: &Table) -> Figure {
+    let times = {
+        let mut t: Vec<f64> = slope.col("t").to_vec();
+        t.dedup();
+        t
+    };
+    let along = |column: &str, scale: f64| -> Vec<Series> {
+        times
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| {
+                let points = slope
+                    .col("t")
+                    .iter()
+                    .zip(slope.col("x"))
+                    .zip(slope.col(column))
+                    .filter(|((a, _), _)| **a == t)
+                    .map(|((_, x), v)| (*x, v * scale))
+                    .collect();
+                series(
+                    format!("t = {} s", plot::tick(t)),
+                    points,
+                    k,
+                    times.len(),
+                    Mark::Line,
+                )
+            })
+            .collect()
+    };
+    let mut h = Panel {
+        title: "(a) bed height along the slope".into(),
+        x_label: "x [m]".into(),
+        y_label: "h_bed [mm]".into(),
+        legend: Legend::LowerRight,
+        series: along("h_bed", 1e3),
+        ..Panel::default()
+    };
+    if times.len() > 8 {
+        h.legend = Legend::Hidden;
+    }
+    let u = Panel {
+        title: "(b) surface velocity along the slope".into(),
+        x_label: "x [m]".into(),
+        y_label: "u_surf [mm/s]".into(),
+        legend: Legend::Hidden,
+        series: along("u_surf", 1e3),
+        ..Panel::default()
+    };
+    let front = Panel {
+        title: "(c) upper front: distance from the upper wall".into(),
+        x_label: "t [s]".into(),
+        y_label: "x_front [mm]".into(),
+        legend: Legend::Hidden,
+        series: vec![series(
+            "front".into(),
+            fronts.xy("t", 1.0, "x_front", 1e3),
+            0,
+            1,
+            Mark::Line,
+        )],
+        ..Panel::default()
+    };
+    // The probe in the experiment's units, with the experiment of the
+    // run's φ0 (at 25°) overlaid.
+    let exp = ((run.case.physics.slope_deg - 25.0).abs() < 1e-9)
+        .then(|| experiment(run.num("phi0")))
+        .flatten();
+    let probe =
+        |title: &str, column: &str, y: &str, scale: f64, measured: Option<&[(f64, f64)]>| {
+            let mut s = vec![series(
+                run_label(run),
+                run.series.xy("t_star", 1.0, column, scale),
+                0,
+                1,
+                Mark::Line,
+            )];
+            if let (Some(points), Some(e)) = (measured, &exp) {
+                s.push(Series {
+                    label: Some(format!("experiment φ0 = {}", e.phi0)),
+                    points: points.to_vec(),
+                    color: INK,
+                    mark: Mark::Points,
+                });
+            }
+            Panel {
+                title: title.into(),
+                x_label: "t* = t / √(d/g)".into(),
+                y_label: y.into(),
+                legend: Legend::LowerRight,
+                series: s,
+                ..Panel::default()
+            }
+        };
+    Figure {
+        panels: vec![
+            h,
+            u,
+            front,
+            probe(
+                "(d) probe: u^s_x 0.5 mm below the initial surface, mid-length",
+                "u_probe",
+                "u_probe / √(g d)",
+                1.0 / run.num("velocity_scale"),
+                exp.as_ref().map(|e| e.velocity.as_slice()),
+            ),
+            probe(
+                "(e) probe: pore pressure at the bottom minus above the bed",
+                "p_probe",
+                "p_probe / (ρf g h0)",
+                1.0 / run.num("pressure_scale"),
+                exp.as_ref().map(|e| e.pressure.as_slice()),
+            ),
+        ],
+        columns: 2,
+        panel_size: (560, 400),
+    }
 }
 
 /// A profile field: (panel title, `profiles.csv` column, scale, axis label).

@@ -93,6 +93,8 @@ impl Table {
 /// The outputs of one run.
 #[derive(Clone, Debug)]
 pub struct Run {
+    /// Its directory.
+    pub dir: std::path::PathBuf,
     /// The case as run (`case.resolved.toml`).
     pub case: Case,
     pub summary: serde_json::Value,
@@ -118,6 +120,7 @@ impl Run {
         )
         .map_err(|e| e.to_string())?;
         Ok(Run {
+            dir: dir.to_path_buf(),
             case,
             summary,
             series: Table::parse(&read("timeseries.csv")?),

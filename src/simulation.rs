@@ -165,6 +165,9 @@ pub struct Outcome {
     pub final_profile: Profile,
     /// That state's unknowns (layout of [`Layout`]).
     pub final_state: Vec<f64>,
+    /// Its fields on the whole grid, for a box that stopped early (the
+    /// profile above is one column only).
+    pub failure_fields: Option<FieldFrame>,
     pub warnings: Vec<String>,
     /// Wall-clock seconds of the earlier legs (resumed runs).
     pub wall_seconds_before: f64,
@@ -600,6 +603,8 @@ impl Simulation {
             fields: &fields,
         };
         let final_profile = diag.profile(&state, self.diagnosed_column());
+        let failure_fields =
+            (stopped.is_some() && !self.grid.is_column()).then(|| diag.fields(&state));
         if stopped.is_none() {
             if samples.last().is_none_or(|s| s.t < t_end) {
                 let (dt, steps) = (stepper.last_step(), stepper.stats.steps);
@@ -621,6 +626,7 @@ impl Simulation {
             stopped,
             final_profile,
             final_state: x_end,
+            failure_fields,
             warnings: run.warnings,
             wall_seconds_before: run.wall_seconds,
         })
@@ -778,6 +784,7 @@ impl Simulation {
             stopped: Some(stop),
             final_profile: diag.profile(&state, SETTLED_COLUMN),
             final_state: stepper.x.clone(),
+            failure_fields: None,
             warnings: Vec::new(),
             wall_seconds_before: 0.0,
         }

@@ -227,9 +227,14 @@ pub fn jobs(
     }
 }
 
-/// The summary field left out of `sweep.csv`: it differs between runs of
+/// The summary fields left out of `sweep.csv`: it differs between runs of
 /// the same case.
-const TIMING_FIELDS: [&str; 1] = ["wall_seconds"];
+const TIMING_FIELDS: [&str; 4] = [
+    "wall_seconds",
+    "assembly_seconds",
+    "linear_seconds",
+    "factorisation_seconds",
+];
 
 /// `sweep.csv`: a row per point, with the point's name, its varied values
 /// (columns named by the dotted keys), `status` and `message` (from its

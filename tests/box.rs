@@ -346,6 +346,13 @@ fn a_box_run_writes_its_fields_and_the_bed_moves_down_slope() {
         .collect();
     assert_eq!(m.len(), 3);
     assert!(m.iter().all(|v| ((v - m[0]) / m[0]).abs() < 1e-12), "{m:?}");
+    // `plot` draws the box's field maps and its along-slope figure too.
+    let (code, _, err) = common::dilatant(&["plot", "box", "--out", "figs"], dir.path());
+    assert_eq!(code, 0, "{err}");
+    for name in ["timeseries", "box_fields", "box_slope"] {
+        let png = std::fs::read(dir.path().join(format!("figs/{name}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{name}");
+    }
 }
 
 /// SedFoam's 2-D probes on the column: the velocity probe, 0.5 mm below the
@@ -368,6 +375,99 @@ fn the_probes_read_inside_the_bed_and_above_it() {
             "t = {}: p_probe {p} against p_bottom {}",
             s.t,
             s.p_bottom
+        );
+    }
+}
+
+/// The quick Hele-Shaw case (`cases/hele-shaw/hele-shaw_quick.toml`) with
+/// `sets`, run to its end by the library.
+fn quick(sets: &[&str]) -> (Simulation, Outcome) {
+    let path = common::case_path("hele-shaw/hele-shaw_quick.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let case = Case::parse(&text, &path, "quick", &sets).expect("valid case");
+    let sim = Simulation::new(case);
+    let out = sim.run(&mut dilatant::simulation::Silent).expect("runs");
+    assert!(out.stopped.is_none(), "stopped: {:?}", out.stopped);
+    (sim, out)
+}
+
+/// The loose bed of the quick box (paper §3.5, figures 13–14): it thins at
+/// the upper wall and piles up at the lower one, with positive excess pore
+/// pressure in the pile; the fluid above the bed flows up the slope, and
+/// the mixture's flux through the mid-length cross-section vanishes (a
+/// closed box) against the grains' flux through it.
+#[test]
+fn the_quick_loose_box_thins_upslope_piles_downslope_and_drives_a_return_flow() {
+    let (sim, out) = quick(&["bed.phi0=0.566", "time.end=20"]);
+    let g = &sim.grid;
+    let (nx, ny) = (g.nx(), g.ny());
+    let l = Layout::new(g);
+    let x = &out.final_state;
+    let last = out.slope.last().expect("slope rows");
+    let mid = nx / 2;
+    let h = |i: usize| last.h_bed[i].expect("a bed in every column");
+    let h_start = out.slope[0].h_bed[mid].unwrap();
+    assert!(h(0) < 0.9 * h(mid), "upper wall {} vs mid {}", h(0), h(mid));
+    assert!(
+        h(nx - 1) > 1.05 * h(mid),
+        "lower wall {} vs mid {}",
+        h(nx - 1),
+        h(mid)
+    );
+    assert!((h(mid) - h_start).abs() < 0.1 * h_start, "mid-length moved");
+    // Excess pore pressure at the bottom of the pile, against the clear
+    // fluid above it (the level of p is arbitrary in a closed box).
+    let above = (0..ny)
+        .find(|&j| g.y.centre(j) > h(nx - 1) + 2e-3)
+        .expect("fluid above the pile");
+    let pile = x[l.idx(nx - 1, 0, P)] - x[l.idx(nx - 1, above, P)];
+    assert!(pile > 0.0, "p in the pile {pile} Pa");
+    // Through the mid-length x-face (the left face of column `mid`).
+    let (mut mixture, mut grains, mut fluid_above) = (0.0, 0.0, 0.0);
+    for j in 0..ny {
+        let dy = g.y.width(j);
+        // The face's content as the scheme carries it: the donor cell's.
+        let (us, uf) = (x[l.idx(mid, j, US)], x[l.idx(mid, j, UF)]);
+        let donor = if us > 0.0 { mid - 1 } else { mid };
+        let phi = x[l.idx(donor, j, PHI)];
+        mixture += (phi * us + (1.0 - phi) * uf) * dy;
+        grains += phi * us * dy;
+        if g.y.centre(j) > h(mid) + 1e-3 {
+            fluid_above += uf * dy;
+        }
+    }
+    assert!(grains > 0.0, "grains flow down the slope: {grains}");
+    assert!(fluid_above < 0.0, "fluid above the bed: {fluid_above}");
+    assert!(
+        mixture.abs() < 1e-6 * grains,
+        "mixture {mixture} vs grains {grains}"
+    );
+}
+
+/// The dense bed of the quick box: dilating before it flows, it sucks fluid
+/// in, so the probe's pore pressure (bottom minus above the bed, at
+/// mid-length) is negative while the probe creeps down the slope at less
+/// than a tenth of the bed's steady flowing speed (the closed form).
+#[test]
+fn the_quick_dense_box_has_negative_pore_pressure_at_the_probe_before_it_flows() {
+    let (sim, out) = quick(&["bed.phi0=0.592", "time.end=20"]);
+    let steady = sim
+        .steady_surface_velocity()
+        .expect("a steady state")
+        .u_surf;
+    let early: Vec<_> = out.samples.iter().filter(|s| s.t >= 2.0).collect();
+    assert!(early.len() >= 10);
+    for s in &early {
+        let (p, u) = (
+            s.p_probe.expect("probe pressure"),
+            s.u_probe.expect("probe"),
+        );
+        assert!(p < -1.0, "t = {} s: p_probe {p} Pa", s.t);
+        assert!(
+            u > 0.0 && u < 0.1 * steady,
+            "t = {} s: u_probe {u} m/s",
+            s.t
         );
     }
 }

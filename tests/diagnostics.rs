@@ -131,7 +131,7 @@ fn output_times_do_not_change_the_trajectory() {
         "time.profiles=[]",
     ])
     .1;
-    assert_eq!(a.stats, b.stats);
+    assert_eq!(a.stats.counters(), b.stats.counters());
     assert_eq!(a.final_state, b.final_state);
     // Rows at exact decimal multiples of the interval, and t = 0.
     let times: Vec<f64> = b.samples.iter().map(|s| s.t).collect();

@@ -61,7 +61,14 @@ fn contents(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 fn strip_timing(v: &mut serde_json::Value) {
     match v {
         serde_json::Value::Object(m) => {
-            m.remove("wall_seconds");
+            for k in [
+                "wall_seconds",
+                "assembly_seconds",
+                "linear_seconds",
+                "factorisation_seconds",
+            ] {
+                m.remove(k);
+            }
             m.values_mut().for_each(strip_timing);
         }
         serde_json::Value::Array(a) => a.iter_mut().for_each(strip_timing),

@@ -70,6 +70,8 @@ pub struct SparseStats {
     pub krylov_iterations: usize,
     /// Krylov solves that did not converge and were solved directly.
     pub krylov_fallbacks: usize,
+    /// Wall time of the numeric factorisations, nanoseconds.
+    pub factorisation_ns: u64,
 }
 
 /// Kept factors with the equilibration they were computed under:
@@ -253,10 +255,13 @@ impl SparseLu {
             self.symbolic = Some(SymbolicLu::try_new(pattern.rb()).map_err(|e| err(&e))?);
             self.stats.analyses += 1;
         }
+        let clock = std::time::Instant::now();
         let symbolic = self.symbolic.clone().expect("set above");
         let mat = SparseColMatRef::new(pattern.rb(), &self.scaled);
         let lu = Lu::try_new_with_symbolic(symbolic, mat).map_err(|e| err(&e))?;
         self.stats.factorisations += 1;
+        self.stats.factorisation_ns +=
+            u64::try_from(clock.elapsed().as_nanos()).unwrap_or(u64::MAX);
         self.factor = Some(Factor {
             lu,
             row_scale: self.row_scale.clone(),

@@ -16,6 +16,7 @@ use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
 use crate::numerics::{Linear, Numerics};
+use std::time::Instant;
 
 /// Developer diagnostics printed to stderr while stepping (they change
 /// nothing): `dilatant run --trace newton=T,cells,error,fail`.
@@ -71,6 +72,11 @@ fn merit(r: &[f64], scale: &[f64]) -> f64 {
         .sqrt()
 }
 
+/// Nanoseconds since `clock` (saturating: a run would need 584 years).
+fn elapsed_ns(clock: Instant) -> u64 {
+    u64::try_from(clock.elapsed().as_nanos()).unwrap_or(u64::MAX)
+}
+
 /// Counters for reports and budgets.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Stats {
@@ -103,9 +109,32 @@ pub struct Stats {
     pub krylov_iterations: usize,
     #[serde(default)]
     pub krylov_fallbacks: usize,
+    /// Wall time in nanoseconds: residual and Jacobian assembly, linear
+    /// solves (factorisations included), and of these the sparse numeric
+    /// factorisations (0 on the column, whose banded solve factors as it
+    /// goes). Not part of any result, nor of a checkpoint (which stays
+    /// the same bytes whatever the machine's speed): a resumed run counts
+    /// its own leg only.
+    #[serde(skip)]
+    pub assembly_ns: u64,
+    #[serde(skip)]
+    pub linear_ns: u64,
+    #[serde(skip)]
+    pub factorisation_ns: u64,
 }
 
 impl Stats {
+    /// The work counters alone, the wall times zeroed: what is the same
+    /// between two runs of one trajectory.
+    pub fn counters(&self) -> Stats {
+        Stats {
+            assembly_ns: 0,
+            linear_ns: 0,
+            factorisation_ns: 0,
+            ..*self
+        }
+    }
+
     /// The counters of two stages together (e.g. settling and avalanche).
     pub fn plus(&self, o: &Stats) -> Stats {
         Stats {
@@ -122,6 +151,9 @@ impl Stats {
             factorisations: self.factorisations + o.factorisations,
             krylov_iterations: self.krylov_iterations + o.krylov_iterations,
             krylov_fallbacks: self.krylov_fallbacks + o.krylov_fallbacks,
+            assembly_ns: self.assembly_ns + o.assembly_ns,
+            linear_ns: self.linear_ns + o.linear_ns,
+            factorisation_ns: self.factorisation_ns + o.factorisation_ns,
         }
     }
 }
@@ -448,6 +480,7 @@ impl Stepper {
         // The first assembly, at the predictor, also freezes the ghost
         // viscosities there for the whole attempt.
         self.solver.unfreeze();
+        let clock = Instant::now();
         assemble_jacobian(
             &self.disc,
             &self.trial,
@@ -457,6 +490,7 @@ impl Stepper {
             &mut self.solver,
             Assembly::Predictor,
         );
+        self.stats.assembly_ns += elapsed_ns(clock);
         self.stats.jacobians += 1;
         // Whether the last update was damped (or the search failed): then
         // the next full step is likely rejected too (79 % in the bench,
@@ -470,9 +504,10 @@ impl Stepper {
             for (d, r) in self.delta.iter_mut().zip(&self.r) {
                 *d = -r;
             }
-            self.solver
-                .solve(&mut self.delta)
-                .map_err(|e| e.to_string())?;
+            let clock = Instant::now();
+            let solved = self.solver.solve(&mut self.delta);
+            self.stats.linear_ns += elapsed_ns(clock);
+            solved.map_err(|e| e.to_string())?;
             if it == 0 && self.opts.reuse_clear_fluid {
                 // The rows above the grains are linear in the attempt's
                 // unknowns (clear fluid, lagged ghost viscosity): keep
@@ -548,6 +583,7 @@ impl Stepper {
                 }
                 jacobian_at_cand = trial == 0 && !last_damped;
                 let m = if let Some(rows) = window.clone() {
+                    let clock = Instant::now();
                     self.disc.assemble_rows(
                         &self.cand,
                         &self.bdf,
@@ -556,6 +592,7 @@ impl Stepper {
                         &mut NoJacobian,
                         rows.clone(),
                     );
+                    self.stats.assembly_ns += elapsed_ns(clock);
                     self.stats.window_residuals += 1;
                     let estimate = self.windowed_merit(&rows, lambda);
                     if estimate.is_finite() && estimate <= (1.0 - 1e-4 * lambda) * merit0 {
@@ -576,6 +613,7 @@ impl Stepper {
                     if jacobian_at_cand {
                         self.assemble_candidate(lambda);
                     } else {
+                        let clock = Instant::now();
                         self.disc.assemble(
                             &self.cand,
                             &self.bdf,
@@ -583,6 +621,7 @@ impl Stepper {
                             &mut self.r_cand,
                             &mut NoJacobian,
                         );
+                        self.stats.assembly_ns += elapsed_ns(clock);
                         self.stats.residuals += 1;
                     }
                     let m = merit(&self.r_cand, &self.row_scale);
@@ -728,6 +767,7 @@ impl Stepper {
                 }
             }
         }
+        let clock = Instant::now();
         assemble_jacobian(
             &self.disc,
             &self.cand,
@@ -741,6 +781,7 @@ impl Stepper {
                 scratch: &mut self.r_part,
             },
         );
+        self.stats.assembly_ns += elapsed_ns(clock);
         self.stats.jacobians += 1;
     }
 
@@ -855,8 +896,9 @@ impl Stepper {
         // The pore pressure is the multiplier of the volume constraint: it
         // jumps where the constraint changes (the tilt, the start of a
         // stage), so the stage's first state does not predict it. The two
-        // steps whose predictor uses that state leave it out of the error.
-        if self.stage_steps < 3 {
+        // steps whose predictor uses that state leave it out of the error,
+        // and every step with `solver.pressure_error` off (a box's cases).
+        if self.stage_steps < 3 || !self.opts.pressure_error {
             for k in (P..self.x.len()).step_by(NV) {
                 self.delta[k] = 0.0;
             }
@@ -895,6 +937,7 @@ impl Stepper {
             self.stats.factorisations += after.factorisations - before.factorisations;
             self.stats.krylov_iterations += after.krylov_iterations - before.krylov_iterations;
             self.stats.krylov_fallbacks += after.krylov_fallbacks - before.krylov_fallbacks;
+            self.stats.factorisation_ns += after.factorisation_ns - before.factorisation_ns;
         }
         taken
     }
