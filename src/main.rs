@@ -125,6 +125,11 @@ enum Command {
         /// Where the figures go [default: DIR/plots].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Other runs whose probe curves (`u_probe`, `p_probe`) a box's
+        /// `box_slope` figure overlays, e.g. the 1-D column of the same bed
+        /// (paper figure 15)
+        #[arg(long = "with", value_name = "RUN_DIR")]
+        with: Vec<PathBuf>,
     },
     /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250
     /// cells; or, with --case, any case as it stands (e.g. a Hele-Shaw box)
@@ -206,7 +211,7 @@ fn main() -> ExitCode {
             quick,
             quiet,
         } => reproduce(out, jobs, quick, quiet),
-        Command::Plot { dir, out } => plot(&dir, out),
+        Command::Plot { dir, out, with } => plot(&dir, out, &with),
         Command::Bench { end, case, set } => bench(end, case.as_deref(), &set),
     }
 }
@@ -687,9 +692,9 @@ fn reproduce(out: PathBuf, jobs: Option<usize>, quick: bool, quiet: bool) -> Exi
     code
 }
 
-fn plot(dir: &Path, out: Option<PathBuf>) -> ExitCode {
+fn plot(dir: &Path, out: Option<PathBuf>, with: &[PathBuf]) -> ExitCode {
     let out = out.unwrap_or_else(|| dir.join("plots"));
-    match dilatant::plot_run::plot_dir(dir, &out) {
+    match dilatant::plot_run::plot_dir(dir, &out, with) {
         Ok(files) => {
             for f in &files {
                 println!("{}", f.display());

@@ -18,9 +18,9 @@ pub enum PlotError {
     Io(String),
 }
 
-/// Plots `dir` (a run's or a sweep's directory) into `out`; returns the
-/// files written.
-pub fn plot_dir(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, PlotError> {
+/// Plots `dir` (a run's or a sweep's directory) into `out`; a box's probe
+/// panels also draw the runs in `with`. Returns the files written.
+pub fn plot_dir(dir: &Path, out: &Path, with: &[PathBuf]) -> Result<Vec<PathBuf>, PlotError> {
     let sweep = dir.join("sweep.csv");
     let is_sweep = sweep.is_file();
     if !is_sweep && !dir.join("summary.json").is_file() {
@@ -38,7 +38,11 @@ pub fn plot_dir(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, PlotError> {
         let run = Run::load(dir).map_err(PlotError::Input)?;
         let mut figures = run_figures(&run, &run_label(&run));
         if !run.case.mesh.is_column() {
-            figures.extend(box_figures(&run)?);
+            let others = with
+                .iter()
+                .map(|d| Run::load(d).map_err(PlotError::Input))
+                .collect::<Result<Vec<Run>, PlotError>>()?;
+            figures.extend(box_figures(&run, &others)?);
         }
         figures
     };
@@ -140,7 +144,7 @@ const ARROWS_X: usize = 40;
 /// mixture velocity and the pore pressure at up to [`BOX_FRAMES`] times
 /// (`box_fields`); the bed along the slope, the upper front and the
 /// probe (`box_slope`).
-fn box_figures(run: &Run) -> Result<Vec<(String, Figure)>, PlotError> {
+fn box_figures(run: &Run, others: &[Run]) -> Result<Vec<(String, Figure)>, PlotError> {
     let input = |path: &Path, e: &dyn std::fmt::Display| {
         PlotError::Input(format!("{}: {e}", path.display()))
     };
@@ -246,7 +250,10 @@ fn box_figures(run: &Run) -> Result<Vec<(String, Figure)>, PlotError> {
         Table::parse(&std::fs::read_to_string(&fronts_path).map_err(|e| input(&fronts_path, &e))?);
     Ok(vec![
         ("box_fields".into(), fields),
-        ("box_slope".into(), slope_figure(run, &slope, &fronts)),
+        (
+            "box_slope".into(),
+            slope_figure(run, others, &slope, &fronts),
+        ),
     ])
 }
 
@@ -308,8 +315,9 @@ fn mixture_arrows(f: &vtk::Frame, top: f64) -> (Vec<Arrow>, f64) {
 }
 
 /// The bed along the slope (h_bed and u_surf of every x-column at each
-/// time of `slope.csv`), the upper front, and the probe (paper figure 15).
-fn slope_figure(run: &Run, slope: &Table, fronts: &Table) -> Figure {
+/// time of `slope.csv`), the upper front, and the probe (paper figure 15),
+/// with the probes of the `others` runs (dashed).
+fn slope_figure(run: &Run, others: &[Run], slope: &Table, fronts: &Table) -> Figure {
     let times = {
         let mut t: Vec<f64> = slope.col("t").to_vec();
         t.dedup();
@@ -376,15 +384,35 @@ fn slope_figure(run: &Run, slope: &Table, fronts: &Table) -> Figure {
     let exp = ((run.case.physics.slope_deg - 25.0).abs() < 1e-9)
         .then(|| experiment(run.num("phi0")))
         .flatten();
+    // Other runs in their own scales: p* uses each run's own h0.
     let probe =
-        |title: &str, column: &str, y: &str, scale: f64, measured: Option<&[(f64, f64)]>| {
+        |title: &str, column: &str, unit: &str, y: &str, measured: Option<&[(f64, f64)]>| {
+            let n = 1 + others.len();
             let mut s = vec![series(
-                run_label(run),
-                run.series.xy("t_star", 1.0, column, scale),
+                format!(
+                    "{} (K2 = {})",
+                    run_label(run),
+                    plot::tick(run.case.dilatancy.k2)
+                ),
+                run.series.xy("t_star", 1.0, column, 1.0 / run.num(unit)),
                 0,
-                1,
+                n,
                 Mark::Line,
             )];
+            for (k, o) in others.iter().enumerate() {
+                let dir = o.dir.file_name().map(|d| d.to_string_lossy().into_owned());
+                s.push(series(
+                    format!(
+                        "{} (K2 = {})",
+                        dir.unwrap_or_else(|| run_label(o)),
+                        plot::tick(o.case.dilatancy.k2)
+                    ),
+                    o.series.xy("t_star", 1.0, column, 1.0 / o.num(unit)),
+                    k + 1,
+                    n,
+                    Mark::Dashed,
+                ));
+            }
             if let (Some(points), Some(e)) = (measured, &exp) {
                 s.push(Series {
                     label: Some(format!("experiment φ0 = {}", e.phi0)),
@@ -410,15 +438,15 @@ fn slope_figure(run: &Run, slope: &Table, fronts: &Table) -> Figure {
             probe(
                 "(d) probe: u^s_x 0.5 mm below the initial surface, mid-length",
                 "u_probe",
+                "velocity_scale",
                 "u_probe / √(g d)",
-                1.0 / run.num("velocity_scale"),
                 exp.as_ref().map(|e| e.velocity.as_slice()),
             ),
             probe(
                 "(e) probe: pore pressure at the bottom minus above the bed",
                 "p_probe",
+                "pressure_scale",
                 "p_probe / (ρf g h0)",
-                1.0 / run.num("pressure_scale"),
                 exp.as_ref().map(|e| e.pressure.as_slice()),
             ),
         ],

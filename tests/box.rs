@@ -346,13 +346,33 @@ fn a_box_run_writes_its_fields_and_the_bed_moves_down_slope() {
         .collect();
     assert_eq!(m.len(), 3);
     assert!(m.iter().all(|v| ((v - m[0]) / m[0]).abs() < 1e-12), "{m:?}");
-    // `plot` draws the box's field maps and its along-slope figure too.
-    let (code, _, err) = common::dilatant(&["plot", "box", "--out", "figs"], dir.path());
+    // `plot` draws the box's field maps and its along-slope figure too,
+    // with the probes of the column of the same bed overlaid.
+    let mut args = vec!["run", case.as_str(), "--out", "col", "--quiet"];
+    for s in [
+        "bed.phi0=0.566",
+        "mesh.cells_y=60",
+        "time.end=2",
+        "time.profiles=[]",
+    ] {
+        args.extend(["--set", s]);
+    }
+    let (code, _, err) = common::dilatant(&args, dir.path());
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = common::dilatant(
+        &["plot", "box", "--out", "figs", "--with", "col"],
+        dir.path(),
+    );
     assert_eq!(code, 0, "{err}");
     for name in ["timeseries", "box_fields", "box_slope"] {
-        let png = std::fs::read(dir.path().join(format!("figs/{name}.png"))).unwrap();
-        assert_eq!(&png[1..4], b"PNG", "{name}");
+        common::assert_figure_file(&dir.path().join(format!("figs/{name}.png")));
     }
+    let svg = std::fs::read_to_string(dir.path().join("figs/box_slope.svg")).unwrap();
+    assert_eq!(
+        svg.matches("col (K2 = 1)").count(),
+        2,
+        "the column in both probe panels"
+    );
 }
 
 /// SedFoam's 2-D probes on the column: the velocity probe, 0.5 mm below the

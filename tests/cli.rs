@@ -401,3 +401,24 @@ fn an_error_caused_by_an_override_names_it() {
         "{stderr}"
     );
 }
+
+/// `bench --case` benchmarks a given case (here the quick box, shortened)
+/// and reports where the time went; a missing file is bad input.
+#[test]
+fn bench_takes_a_case_and_splits_the_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = common::case_path("hele-shaw/hele-shaw_quick.toml");
+    let (code, stdout, stderr) = dilatant(&["bench", "--case", &case, "--end", "0.2"], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("16 × 30 = 480 cells"), "{stdout}");
+    assert!(stdout.contains("0.2 s avalanche"), "{stdout}");
+    assert!(stdout.contains("time: assembly"), "{stdout}");
+    assert!(stdout.contains("factorisations"), "{stdout}");
+    let (code, _, stderr) = dilatant(&["bench", "--case", "nowhere.toml"], dir.path());
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("nowhere.toml"), "{stderr}");
+    assert!(
+        std::fs::read_dir(dir.path()).unwrap().next().is_none(),
+        "bench wrote files"
+    );
+}
