@@ -75,17 +75,19 @@ pub struct Numerics {
 
     // Linear solver (§12).
     /// How the Newton systems are solved: `"auto"` (the block-banded LU on
-    /// a single column, a sparse LU per solve on any other grid),
-    /// `"direct"` (a sparse LU per solve on any grid, the column included:
-    /// the general path), `"krylov"` (GMRES preconditioned by the sparse
-    /// LU factors of an earlier Jacobian, refactoring when it does not
-    /// converge) or `"columns"` (GMRES preconditioned by exact solves of
-    /// the x-columns); the two Krylov paths are experimental (§12).
+    /// a single column, `"columns"` on any other grid), `"direct"` (a
+    /// sparse LU per solve on any grid, the column included: the general
+    /// path and the tests' reference), `"krylov"` (GMRES preconditioned by
+    /// the sparse LU factors of an earlier Jacobian, refactoring when it
+    /// does not converge) or `"columns"` (GMRES preconditioned by a
+    /// symmetric block Gauss–Seidel sweep over the x-columns, each solved
+    /// exactly by the column's banded LU; §12).
     pub linear: Linear,
     /// GMRES stops when the row-scaled residual is below this fraction of
     /// the row-scaled right-hand side.
     pub krylov_tolerance: f64,
-    /// GMRES iterations before the current Jacobian is factored instead.
+    /// GMRES iterations before the current Jacobian is factored instead
+    /// (unrestarted GMRES keeps as many vectors of the system's length).
     pub krylov_max_iter: usize,
 
     // Regularisations of the discretisation (§2, §4, §6).
@@ -137,7 +139,7 @@ impl Default for Numerics {
             pressure_error: true,
             linear: Linear::Auto,
             krylov_tolerance: 1e-10,
-            krylov_max_iter: 30,
+            krylov_max_iter: 100,
             upwind_width: 1e-9,
             beta_floor: 1.0,
             dry_phi: 2e-3,

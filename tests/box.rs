@@ -7,10 +7,11 @@ mod common;
 
 use common::run;
 use dilatant::case::Case;
+use dilatant::linalg::{Method, SparseLu};
 use dilatant::mesh::{Axis, Grid};
 use dilatant::numerics::{Linear, Numerics};
 use dilatant::simulation::{Outcome, Simulation, tile_column};
-use dilatant::solver::discretisation::Discretisation;
+use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
 use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS};
 use dilatant::solver::stepper::Stepper;
@@ -205,8 +206,9 @@ fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
 
 /// A bed tilted to 25° in a closed box flows towards the lower wall; its
 /// grain volume is conserved to 1e-12 with the direct sparse solver and to
-/// 1e-10 with the Krylov path (GMRES on lagged factors, and the direct
-/// solves it falls back to).
+/// 1e-10 with each Krylov path: GMRES on lagged factors (and the direct
+/// solves it falls back to), and GMRES on the column preconditioner, which
+/// here solves every system itself.
 #[test]
 fn a_tilted_closed_box_conserves_its_grains() {
     let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
@@ -216,7 +218,11 @@ fn a_tilted_closed_box_conserves_its_grains() {
     };
     let l = Layout::new(&grid);
     let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
-    for (linear, bound) in [(Linear::Direct, 1e-12), (Linear::Krylov, 1e-10)] {
+    for (linear, bound) in [
+        (Linear::Direct, 1e-12),
+        (Linear::Krylov, 1e-10),
+        (Linear::Columns, 1e-10),
+    ] {
         let opts = Numerics {
             linear,
             ..sim.case.solver.clone()
@@ -235,11 +241,91 @@ fn a_tilted_closed_box_conserves_its_grains() {
             .map(|b| s.x[b + US])
             .fold(0.0f64, f64::max);
         assert!(umax > 1e-6, "{linear:?}: largest u^s_x {umax:e}");
-        if linear == Linear::Krylov {
+        if linear != Linear::Direct {
             assert!(s.stats.krylov_iterations > 0, "{:?}", s.stats);
+        }
+        if linear == Linear::Columns {
+            assert_eq!(s.stats.krylov_fallbacks, 0, "{:?}", s.stats);
         }
         eprintln!("{linear:?}: {:?}, grain change {change:e}", s.stats);
     }
+}
+
+/// The Krylov path (GMRES, preconditioned by the coarse correction and the
+/// column sweeps) solves a Newton system of a graded closed box with a
+/// moving bed to its tolerance in a bounded number of iterations, and its
+/// solution is the direct solve's.
+#[test]
+fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
+    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
+    let grid = Grid {
+        x: Axis::graded_both_ends(8, 0.012, 3.0, false),
+        y: sim.settle_grid.y.clone(),
+    };
+    let l = Layout::new(&grid);
+    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
+    let opts = Numerics {
+        linear: Linear::Direct,
+        ..sim.case.solver.clone()
+    };
+    let mut s = Stepper::new(tilted(&sim, grid.clone(), &opts), opts.clone(), 0.0, x);
+    while s.t < 1.0 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    // The Newton system of a BDF1 step of 10 ms from the state reached.
+    let d = &s.disc;
+    let n = d.len();
+    let bdf = Bdf {
+        c0: 1.0 / 0.01,
+        hist: s.x.iter().map(|v| -v / 0.01).collect(),
+    };
+    let mut ws = Workspace::new(&d.grid);
+    d.freeze_viscosity(&s.x, &mut ws);
+    let tolerance = 1e-10;
+    let mut direct = SparseLu::new(n, Method::Direct);
+    let mut krylov = SparseLu::new(
+        n,
+        Method::Columns {
+            nx: l.nx,
+            ny: l.ny,
+            tolerance,
+            max_iterations: 200,
+        },
+    );
+    let mut r = vec![0.0; n];
+    d.assemble(&s.x, &bdf, &mut ws, &mut r, &mut direct);
+    r.fill(0.0);
+    d.assemble(&s.x, &bdf, &mut ws, &mut r, &mut krylov);
+    let b: Vec<f64> = r.iter().map(|v| -v).collect();
+    let (mut xd, mut xk) = (b.clone(), b.clone());
+    direct.solve(&mut xd).expect("direct solve");
+    krylov.solve(&mut xk).expect("Krylov solve");
+    let st = krylov.stats;
+    assert_eq!((st.factorisations, st.krylov_fallbacks), (0, 0), "{st:?}");
+    assert!(st.krylov_iterations <= 40, "{st:?}");
+    // Its row-scaled residual is within the tolerance.
+    let mut ax = vec![0.0; n];
+    krylov.multiply(&xk, &mut ax);
+    let rs = krylov.row_scale();
+    let norm = |f: &dyn Fn(usize) -> f64| (0..n).map(|k| f(k).powi(2)).sum::<f64>().sqrt();
+    let res = norm(&|k| rs[k] * (ax[k] - b[k]));
+    let rhs = norm(&|k| rs[k] * b[k]);
+    assert!(res <= tolerance * rhs, "residual {res:e} of {rhs:e}");
+    // Each unknown agrees with the direct solve, relative to its slot's
+    // largest update.
+    for (var, name) in NAMES.iter().enumerate() {
+        let big = (var..n)
+            .step_by(NV)
+            .map(|k| xd[k].abs())
+            .fold(0.0, f64::max);
+        let diff = (var..n)
+            .step_by(NV)
+            .map(|k| (xk[k] - xd[k]).abs())
+            .fold(0.0, f64::max);
+        eprintln!("{}: largest update {big:e}, difference {diff:e}", name);
+        assert!(diff <= 1e-6 * big, "{}: {diff:e} of {big:e}", name);
+    }
+    eprintln!("{st:?}");
 }
 
 /// A run on a small closed box writes the along-slope series and the VTK

@@ -16,13 +16,15 @@
 //!   preconditioned by the last factors kept (of an earlier Jacobian: a
 //!   lagged LU), and factors the current matrix only when GMRES does not
 //!   reach its tolerance within its iteration limit; or
-//! - [`Method::Columns`]: GMRES preconditioned by exact solves of the
-//!   current Jacobian's x-columns (block Jacobi), solved directly when it
-//!   does not converge.
+//! - [`Method::Columns`]: GMRES on the row-scaled system, right-
+//!   preconditioned by a symmetric block Gauss–Seidel sweep over the
+//!   current Jacobian's x-columns (forward along x, then back), each column
+//!   solved exactly by the banded LU of the 1-D path; solved directly when
+//!   it does not converge.
 //!
-//! Neither Krylov method converges on the model's Newton systems yet
-//! (measured in docs/NUMERICS.md §12); both are correct, since a solve that
-//! misses its tolerance is solved directly, and `Direct` is the default.
+//! Every preconditioner maps a row-scaled residual r to M⁻¹ r ≈ (R A)⁻¹ r =
+//! A⁻¹ R⁻¹ r, so that R A M⁻¹ ≈ I whatever the rows' scales (docs/NUMERICS.md
+//! §12).
 
 use super::{BlockBanded, LinearError};
 use crate::solver::layout::NV;
@@ -43,12 +45,10 @@ pub enum Method {
         tolerance: f64,
         max_iterations: usize,
     },
-    /// GMRES preconditioned by the current Jacobian's x-columns (a
-    /// structured grid of `nx` × `ny` cells, unknowns as in
-    /// [`crate::solver::layout`]), each solved exactly by the banded LU of
-    /// the 1-D path: block Jacobi over columns, exact in the bed-normal
-    /// coupling. Solved directly after `max_iterations` without
-    /// convergence.
+    /// GMRES preconditioned by the current Jacobian's x-columns (a structured grid of `nx` × `ny` cells, unknowns as in
+    /// [`crate::solver::layout`]), each column solved exactly by the banded
+    /// LU of the 1-D path in a symmetric block Gauss–Seidel sweep. Solved
+    /// directly after `max_iterations` without convergence.
     Columns {
         nx: usize,
         ny: usize,
@@ -99,6 +99,9 @@ pub struct SparseLu {
     columns: Vec<BlockBanded<NV>>,
     /// Scratch of one column (two vectors).
     column_work: (Vec<f64>, Vec<f64>),
+    /// The entries of [`Method::Columns`] between x-columns, by the
+    /// x-column of their row: (row within the column, column, value).
+    couplings: Vec<Vec<(u32, u32, f64)>>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     scaled: Vec<f64>,
@@ -129,6 +132,10 @@ impl SparseLu {
             column_work: match method {
                 Method::Columns { ny, .. } => (vec![0.0; ny * NV], vec![0.0; ny * NV]),
                 _ => (Vec::new(), Vec::new()),
+            },
+            couplings: match method {
+                Method::Columns { nx, .. } => vec![Vec::new(); nx],
+                _ => Vec::new(),
             },
             method,
             row_scale: vec![0.0; n],
@@ -270,13 +277,17 @@ impl SparseLu {
         Ok(())
     }
 
-    /// Assembles and factors the column blocks of the current matrix.
+    /// Assembles and factors the column blocks of the current matrix and
+    /// sets aside its entries between x-columns.
     fn factor_columns(&mut self) -> Result<(), LinearError> {
         let Method::Columns { nx, .. } = self.method else {
             unreachable!("column blocks of another method")
         };
         for b in &mut self.columns {
             b.clear();
+        }
+        for c in &mut self.couplings {
+            c.clear();
         }
         let local = |k: usize| {
             let (block, var) = (k / NV, k % NV);
@@ -288,6 +299,8 @@ impl SparseLu {
                 let (ir, lr) = local(self.row_idx[k]);
                 if ir == ic {
                     self.columns[ic].add(lr, lc as u32, self.values[k]);
+                } else {
+                    self.couplings[ir].push((lr as u32, c as u32, self.values[k]));
                 }
             }
         }
@@ -297,24 +310,47 @@ impl SparseLu {
         Ok(())
     }
 
-    /// v ← M⁻¹ v: the preconditioner of the method.
+    /// x ← one symmetric block Gauss–Seidel sweep over the x-columns for
+    /// A x = v (unscaled), from x = 0: each column solved exactly by its
+    /// banded factors, with its neighbours' latest values, forward along x
+    /// and back.
+    fn column_sweeps(&mut self, v: &[f64], x: &mut [f64]) {
+        let Method::Columns { nx, ny, .. } = self.method else {
+            unreachable!("column blocks of another method")
+        };
+        x.fill(0.0);
+        let (seg, work) = &mut self.column_work;
+        // The last column of the forward sweep is not solved again.
+        for i in (0..nx).chain((0..nx.saturating_sub(1)).rev()) {
+            for j in 0..ny {
+                let k = (j * nx + i) * NV;
+                seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
+            }
+            for &(lr, c, a) in &self.couplings[i] {
+                seg[lr as usize] -= a * x[c as usize];
+            }
+            self.columns[i].apply(seg, work);
+            for j in 0..ny {
+                let k = (j * nx + i) * NV;
+                x[k..k + NV].copy_from_slice(&seg[j * NV..(j + 1) * NV]);
+            }
+        }
+    }
+
+    /// v ← M⁻¹ v ≈ (R A)⁻¹ v, the preconditioner of the method, for a
+    /// row-scaled residual v (R the current row scaling).
     fn precondition(&mut self, v: &mut [f64]) {
         match self.method {
-            Method::Columns { nx, ny, .. } => {
-                let (seg, work) = &mut self.column_work;
-                for (i, block) in self.columns.iter().enumerate() {
-                    for j in 0..ny {
-                        let k = (j * nx + i) * NV;
-                        seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
-                    }
-                    block.apply(seg, work);
-                    for j in 0..ny {
-                        let k = (j * nx + i) * NV;
-                        v[k..k + NV].copy_from_slice(&seg[j * NV..(j + 1) * NV]);
-                    }
-                }
+            Method::Columns { .. } => {
+                let w: Vec<f64> = v.iter().zip(&self.row_scale).map(|(a, s)| a / s).collect();
+                self.column_sweeps(&w, v);
             }
-            _ => self.apply_factor(v),
+            _ => {
+                for (vk, s) in v.iter_mut().zip(&self.row_scale) {
+                    *vk /= s;
+                }
+                self.apply_factor(v)
+            }
         }
     }
 

@@ -272,11 +272,9 @@ impl Stepper {
             (Linear::Auto, true) => {
                 LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
             }
-            (Linear::Auto | Linear::Direct, _) => {
-                LinearSolver::Sparse(Box::new(SparseLu::new(n, Method::Direct)))
-            }
+            (Linear::Direct, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, Method::Direct))),
             (Linear::Krylov, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, krylov))),
-            (Linear::Columns, _) => LinearSolver::Sparse(Box::new(SparseLu::new(
+            (Linear::Auto | Linear::Columns, _) => LinearSolver::Sparse(Box::new(SparseLu::new(
                 n,
                 Method::Columns {
                     nx: disc.grid.nx(),
