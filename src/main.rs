@@ -131,6 +131,22 @@ enum Command {
         #[arg(long = "with", value_name = "RUN_DIR")]
         with: Vec<PathBuf>,
     },
+    /// Compare two runs' time series: for each column, the largest
+    /// difference over the samples both hold, relative to the first run's
+    /// largest magnitude (a resolution study's measure, docs/CONVERGENCE.md)
+    Compare {
+        /// The reference run's directory (e.g. the finer mesh).
+        reference: PathBuf,
+        /// The other run's directory.
+        other: PathBuf,
+        /// Columns of timeseries.csv to compare.
+        #[arg(long, value_delimiter = ',', default_value = "u_probe,p_probe")]
+        columns: Vec<String>,
+        /// Exit with status 1 unless every column is within this many per
+        /// cent.
+        #[arg(long, value_name = "PERCENT")]
+        within: Option<f64>,
+    },
     /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250
     /// cells; or, with --case, any case as it stands (e.g. a Hele-Shaw box)
     Bench {
@@ -213,6 +229,12 @@ fn main() -> ExitCode {
         } => reproduce(out, jobs, quick, quiet),
         Command::Plot { dir, out, with } => plot(&dir, out, &with),
         Command::Bench { end, case, set } => bench(end, case.as_deref(), &set),
+        Command::Compare {
+            reference,
+            other,
+            columns,
+            within,
+        } => compare(&reference, &other, &columns, within),
     }
 }
 
@@ -706,5 +728,44 @@ fn plot(dir: &Path, out: Option<PathBuf>, with: &[PathBuf]) -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(EXIT_IO)
         }
+    }
+}
+
+fn compare(reference: &Path, other: &Path, columns: &[String], within: Option<f64>) -> ExitCode {
+    let read = |dir: &Path| {
+        let path = dir.join("timeseries.csv");
+        std::fs::read_to_string(&path)
+            .map(|text| dilatant::results::Table::parse(&text))
+            .map_err(|e| format!("{}: {e}", path.display()))
+    };
+    let (a, b) = match (read(reference), read(other)) {
+        (Ok(a), Ok(b)) => (a, b),
+        (Err(e), _) | (_, Err(e)) => return bad_input(&e),
+    };
+    println!(
+        "{:<16} {:>8} {:>13} {:>13} {:>9} {:>10}",
+        "column", "samples", "largest |a|", "max |a - b|", "relative", "at t [s]"
+    );
+    let mut ok = true;
+    for c in columns {
+        match dilatant::results::compare(&a, &b, c) {
+            Ok(d) => {
+                let pct = 100.0 * d.relative();
+                ok &= within.is_none_or(|w| pct <= w);
+                println!(
+                    "{:<16} {:>8} {:>13.4e} {:>13.4e} {:>8.3}% {:>10}",
+                    d.column, d.samples, d.largest, d.difference, pct, d.at
+                );
+            }
+            Err(e) => return bad_input(&format!("{c}: {e}")),
+        }
+    }
+    if let Some(w) = within {
+        println!("{} within {w} %", if ok { "all" } else { "not all" });
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
     }
 }

@@ -90,6 +90,73 @@ impl Table {
     }
 }
 
+/// How far one series of a run is from another's: the convergence measure
+/// of a resolution study (docs/CONVERGENCE.md).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Difference {
+    pub column: String,
+    /// Samples at times both records hold.
+    pub samples: usize,
+    /// The largest |a| of the reference series over those samples.
+    pub largest: f64,
+    /// The largest |a − b| over them, and its time.
+    pub difference: f64,
+    pub at: f64,
+}
+
+impl Difference {
+    /// The difference as a fraction of the reference's largest magnitude.
+    pub fn relative(&self) -> f64 {
+        self.difference / self.largest
+    }
+}
+
+/// Compares `column` of `b` with that of the reference `a` at the times
+/// (column `t`) both hold, equal to 1e-9 of the later one. A record with no
+/// common time, a missing column or a series that is zero throughout is an
+/// error naming it.
+pub fn compare(a: &Table, b: &Table, column: &str) -> Result<Difference, String> {
+    let (ta, tb) = (a.col("t"), b.col("t"));
+    let (ya, yb) = (a.col(column), b.col(column));
+    if ya.is_empty() || yb.is_empty() {
+        return Err(format!("no column `{column}` in both records"));
+    }
+    let mut d = Difference {
+        column: column.to_string(),
+        samples: 0,
+        largest: 0.0,
+        difference: 0.0,
+        at: f64::NAN,
+    };
+    let mut k = 0;
+    for (i, &t) in ta.iter().enumerate() {
+        while k < tb.len() && tb[k] < t - 1e-9 * t.abs().max(tb[k].abs()) {
+            k += 1;
+        }
+        if k == tb.len() {
+            break;
+        }
+        if (tb[k] - t).abs() > 1e-9 * t.abs().max(tb[k].abs()) || !ya[i].is_finite() {
+            continue;
+        }
+        d.samples += 1;
+        d.largest = d.largest.max(ya[i].abs());
+        let diff = (ya[i] - yb[k]).abs();
+        // A value missing from the other record (NaN) is the largest difference.
+        if diff.is_nan() || diff > d.difference {
+            d.difference = diff;
+            d.at = t;
+        }
+    }
+    if d.samples == 0 {
+        return Err("the records share no sample time".into());
+    }
+    if d.largest == 0.0 {
+        return Err(format!("`{column}` of the reference is zero throughout"));
+    }
+    Ok(d)
+}
+
 /// The outputs of one run.
 #[derive(Clone, Debug)]
 pub struct Run {
@@ -222,4 +289,26 @@ pub fn experiment(phi0: f64) -> Option<Experiment> {
         velocity: v,
         pressure: p,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compare_finds_the_largest_difference_at_common_times() {
+        let a = Table::parse("t,u\n0,0\n1,2\n2,-4\n3,1\n");
+        // b samples every half second and from t = 1 only; it differs by
+        // 0.5 at t = 2 and by 0.25 elsewhere.
+        let b = Table::parse("t,u\n1,2.25\n1.5,9\n2,-3.5\n2.5,9\n3,0.75\n");
+        let d = compare(&a, &b, "u").unwrap();
+        assert_eq!(
+            (d.samples, d.largest, d.difference, d.at),
+            (3, 4.0, 0.5, 2.0)
+        );
+        assert_eq!(d.relative(), 0.125);
+        assert!(compare(&a, &b, "p").unwrap_err().contains("`p`"));
+        let c = Table::parse("t,u\n7,1\n");
+        assert!(compare(&a, &c, "u").unwrap_err().contains("no sample time"));
+    }
 }

@@ -422,3 +422,42 @@ fn bench_takes_a_case_and_splits_the_time() {
         "bench wrote files"
     );
 }
+
+/// `compare` measures two runs' largest difference per column relative to
+/// the reference's largest value, and `--within` turns it into a verdict.
+#[test]
+fn compare_reports_the_relative_difference_and_judges_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::write(
+        a.join("timeseries.csv"),
+        "t,u_probe,p_probe\n0,0,-2\n1,1,-4\n",
+    )
+    .unwrap();
+    // 1 % off in u_probe, 5 % in p_probe (0.2 of 4).
+    std::fs::write(
+        b.join("timeseries.csv"),
+        "t,u_probe,p_probe\n0,0,-2.2\n1,1.01,-4\n",
+    )
+    .unwrap();
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let (code, stdout, stderr) = dilatant(&["compare", a, b], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("1.000%") && stdout.contains("5.000%"),
+        "{stdout}"
+    );
+    let (code, stdout, _) = dilatant(&["compare", a, b, "--within", "2"], dir.path());
+    assert_eq!(code, 1, "{stdout}");
+    assert!(stdout.contains("not all within 2 %"), "{stdout}");
+    let (code, _, _) = dilatant(
+        &["compare", a, b, "--columns", "u_probe", "--within", "2"],
+        dir.path(),
+    );
+    assert_eq!(code, 0);
+    let (code, _, stderr) = dilatant(&["compare", a, b, "--columns", "h_bed"], dir.path());
+    assert_eq!(code, 2);
+    assert!(stderr.contains("h_bed"), "{stderr}");
+}
