@@ -112,6 +112,11 @@ enum Command {
         /// a minute, for a smoke test (the numbers are not for comparison).
         #[arg(long)]
         quick: bool,
+        /// Also the 2-D box of §3.5 at φ0 = 0.566, 0.580, 0.592, each with
+        /// its column at the box's K2 and at K2 = 1: figure 15 and the
+        /// box's fields (hours; with --quick, the quick box: minutes).
+        #[arg(long = "box")]
+        boxes: bool,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -225,8 +230,9 @@ fn main() -> ExitCode {
             out,
             jobs,
             quick,
+            boxes,
             quiet,
-        } => reproduce(out, jobs, quick, quiet),
+        } => reproduce(out, jobs, quick, boxes, quiet),
         Command::Plot { dir, out, with } => plot(&dir, out, &with),
         Command::Bench { end, case, set } => bench(end, case.as_deref(), &set),
         Command::Compare {
@@ -671,7 +677,7 @@ fn sweep(
     report_set(&results, quiet, &rerun)
 }
 
-fn reproduce(out: PathBuf, jobs: Option<usize>, quick: bool, quiet: bool) -> ExitCode {
+fn reproduce(out: PathBuf, jobs: Option<usize>, quick: bool, boxes: bool, quiet: bool) -> ExitCode {
     let threads = jobs.unwrap_or_else(runner::default_threads);
     let interrupt = Arc::new(AtomicBool::new(false));
     on_interrupt(&interrupt);
@@ -689,6 +695,7 @@ fn reproduce(out: PathBuf, jobs: Option<usize>, quick: bool, quiet: bool) -> Exi
         quick,
         progress: !quiet,
         interrupt,
+        boxes,
     };
     let done = match dilatant::reproduce::reproduce(&opts) {
         Ok(r) => r,

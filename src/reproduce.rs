@@ -34,6 +34,149 @@ pub const SUITE: [(&str, &str); 10] = [
     ("tight", include_str!("../cases/montella2021/tight.toml")),
 ];
 
+/// The 2-D box of §3.5 (φ0, case file) and its coarse, short variant.
+pub const BOXES: [(&str, &str); 3] = [
+    (
+        "0.566",
+        include_str!("../cases/hele-shaw/hele-shaw_0.566.toml"),
+    ),
+    (
+        "0.580",
+        include_str!("../cases/hele-shaw/hele-shaw_0.580.toml"),
+    ),
+    (
+        "0.592",
+        include_str!("../cases/hele-shaw/hele-shaw_0.592.toml"),
+    ),
+];
+const QUICK_BOX: &str = include_str!("../cases/hele-shaw/hele-shaw_quick.toml");
+
+/// The K2 of figure 15's columns beside the box's own.
+pub const COLUMN_K2: f64 = 1.0;
+
+/// One box of figure 15 and its columns: the same case as a single
+/// periodic column (same bed, y mesh, closures and settings) at the box's
+/// K2 and at [`COLUMN_K2`].
+pub struct BoxJobs {
+    pub phi0: &'static str,
+    pub boxed: Job,
+    pub columns: Vec<Job>,
+}
+
+/// The jobs of `reproduce --box` (named `box/<run>`, in `runs_dir/box/`).
+pub fn box_jobs(quick: bool, runs_dir: &Path) -> Result<Vec<BoxJobs>, String> {
+    let mut out = Vec::new();
+    for (phi0, text) in BOXES {
+        let (text, origin) = if quick {
+            (
+                QUICK_BOX,
+                "cases/hele-shaw/hele-shaw_quick.toml".to_string(),
+            )
+        } else {
+            (text, format!("cases/hele-shaw/hele-shaw_{phi0}.toml"))
+        };
+        let job = |name: String, sets: Vec<String>| -> Result<Job, String> {
+            let case = Case::parse(text, &origin, &name, &sets).map_err(|e| e.to_string())?;
+            Ok(Job {
+                dir: runs_dir.join("box").join(&name),
+                name: format!("box/{name}"),
+                case,
+            })
+        };
+        let bed = vec![format!("bed.phi0={phi0}")];
+        let boxed = job(format!("box@phi0={phi0}"), bed.clone())?;
+        let mut columns = Vec::new();
+        for k2 in [boxed.case.dilatancy.k2, COLUMN_K2] {
+            let mut sets = bed.clone();
+            sets.extend([
+                "mesh.cells_x=1".to_string(),
+                "mesh.x_boundary=periodic".to_string(),
+                "mesh.length=3e-4".to_string(),
+                "mesh.grading_x=1".to_string(),
+                format!("dilatancy.k2={k2}"),
+            ]);
+            columns.push(job(format!("column@phi0={phi0}@k2={k2}"), sets)?);
+        }
+        out.push(BoxJobs {
+            phi0,
+            boxed,
+            columns,
+        });
+    }
+    Ok(out)
+}
+
+/// Draws each finished box with its finished columns into `out/box_phi0=<φ0>/`
+/// (`dilatant plot` with `--with` the columns: `box_slope` is figure 15's
+/// panel for that φ0) and returns the files and the report's section.
+fn box_figures_and_report(boxes: &[BoxJobs], out: &Path) -> Result<(Vec<PathBuf>, String), String> {
+    let finished = |job: &Job| crate::runner::summary_of(job).filter(|s| s["status"] == "finished");
+    let mut files = Vec::new();
+    let mut r = String::new();
+    let _ = writeln!(
+        r,
+        "## The 2-D box (§3.5, figure 15)\n\nEach box beside its column at the box's K2 and at \
+         K2 = {COLUMN_K2} (the same case as one periodic column). Probes as SedFoam reads them \
+         (docs/OUTPUTS.md): v*_probe is u_probe / √(g d), p*_probe is p_probe over the pressure \
+         scale. Figures in `box_phi0=<φ0>/` (`box_slope` is figure 15's panel, `box_fields` the \
+         fields of figures 13, 14, 16 and 17).\n\n| φ0 | run | largest v*_probe | at t* | \
+         smallest p*_probe | at t* | largest p*_probe | at t* |\n|---|---|---|---|---|---|---|---|"
+    );
+    for b in boxes {
+        let with: Vec<PathBuf> = b
+            .columns
+            .iter()
+            .filter(|c| finished(c).is_some())
+            .map(|c| c.dir.clone())
+            .collect();
+        if finished(&b.boxed).is_some() {
+            let dir = out.join(format!("box_phi0={}", b.phi0));
+            files.extend(
+                crate::plot_run::plot_dir(&b.boxed.dir, &dir, &with).map_err(|e| match e {
+                    crate::plot_run::PlotError::Input(m) | crate::plot_run::PlotError::Io(m) => m,
+                })?,
+            );
+        }
+        for job in std::iter::once(&b.boxed).chain(&b.columns) {
+            let cells = match (finished(job), Run::load(&job.dir)) {
+                (Some(s), Ok(run)) => {
+                    let (tv, vs, ps) = (
+                        s["time_scale"].as_f64().unwrap_or(f64::NAN),
+                        s["velocity_scale"].as_f64().unwrap_or(f64::NAN),
+                        s["pressure_scale"].as_f64().unwrap_or(f64::NAN),
+                    );
+                    let (t, u, p) = (
+                        run.series.col("t"),
+                        run.series.col("u_probe"),
+                        run.series.col("p_probe"),
+                    );
+                    let pick = |better: &dyn Fn(f64, f64) -> bool, v: &[f64]| {
+                        (0..v.len().min(t.len()))
+                            .filter(|&k| v[k].is_finite())
+                            .fold(None, |best: Option<usize>, k| match best {
+                                Some(b) if !better(v[k], v[b]) => Some(b),
+                                _ => Some(k),
+                            })
+                    };
+                    let cell = |k: Option<usize>, v: &[f64], scale: f64| match k {
+                        Some(k) => format!("{:.4} | {:.3e}", v[k] / scale, t[k] / tv),
+                        None => "– | –".into(),
+                    };
+                    format!(
+                        "{} | {} | {}",
+                        cell(pick(&|a, b| a > b, u), u, vs),
+                        cell(pick(&|a, b| a < b, p), p, ps),
+                        cell(pick(&|a, b| a > b, p), p, ps)
+                    )
+                }
+                _ => "not finished | | | | |".into(),
+            };
+            let _ = writeln!(r, "| {} | `{}` | {cells} |", b.phi0, job.name);
+        }
+    }
+    Ok((files, r))
+}
+
 /// SedFoam's runs: (label, time series).
 const SEDFOAM: [(&str, &str); 2] = [
     (
@@ -58,6 +201,8 @@ pub struct Options {
     pub quick: bool,
     pub progress: bool,
     pub interrupt: Arc<AtomicBool>,
+    /// Also the 2-D box of §3.5 and its columns (figure 15).
+    pub boxes: bool,
 }
 
 /// What a reproduction produced.
@@ -116,14 +261,28 @@ pub fn jobs(quick: bool, runs_dir: &Path) -> Result<Vec<SuiteSweep>, String> {
 pub fn reproduce(opts: &Options) -> Result<Reproduction, String> {
     let runs_dir = opts.out.join("runs");
     let sweeps = jobs(opts.quick, &runs_dir)?;
-    let plain: Vec<Job> = sweeps
+    let boxes = if opts.boxes {
+        box_jobs(opts.quick, &runs_dir)?
+    } else {
+        Vec::new()
+    };
+    let mut plain: Vec<Job> = sweeps
         .iter()
         .flat_map(|s| s.jobs.iter().map(|(_, j)| j.clone()))
         .collect();
+    let suite_jobs = plain.len();
+    // The boxes first: they take the longest.
+    let box_list: Vec<Job> = boxes
+        .iter()
+        .flat_map(|b| std::iter::once(b.boxed.clone()).chain(b.columns.iter().cloned()))
+        .collect();
+    plain.splice(0..0, box_list);
     let results = run_all(&plain, opts.threads, &opts.interrupt, opts.progress);
+    let box_count = plain.len() - suite_jobs;
+    let (plain, suite_results) = (&plain[box_count..], &results[box_count..]);
     let mut done = 0;
     for s in &sweeps {
-        let mine = &results[done..done + s.jobs.len()];
+        let mine = &suite_results[done..done + s.jobs.len()];
         done += s.jobs.len();
         let path = runs_dir.join(s.file).join("sweep.csv");
         crate::output::write_atomic(&path, &crate::sweep::table_csv(&s.sweep, &s.jobs, mine))
@@ -140,7 +299,7 @@ pub fn reproduce(opts: &Options) -> Result<Reproduction, String> {
     // The finished runs of this build and case (a failed run's partial
     // outputs are not drawn or tabulated: the report lists it instead).
     let mut runs: BTreeMap<String, Run> = BTreeMap::new();
-    for (job, r) in plain.iter().zip(&results) {
+    for (job, r) in plain.iter().zip(suite_results) {
         let finished = crate::runner::summary_of(job).is_some_and(|s| s["status"] == "finished");
         if let (true, Ok(run)) = (finished, Run::load(&r.dir)) {
             runs.insert(r.name.clone(), run);
@@ -152,7 +311,13 @@ pub fn reproduce(opts: &Options) -> Result<Reproduction, String> {
         files.extend(crate::plot::save(f, &opts.out.join(name))?);
     }
     let report = opts.out.join("REPORT.md");
-    let text = report_text(&runs, &results, opts.quick);
+    let mut text = report_text(&runs, suite_results, opts.quick);
+    if !boxes.is_empty() {
+        let (box_files, section) = box_figures_and_report(&boxes, &opts.out)?;
+        files.extend(box_files);
+        text.push('\n');
+        text.push_str(&section);
+    }
     crate::output::write_atomic(&report, text.as_bytes())
         .map_err(|e| format!("{}: {e}", report.display()))?;
     Ok(Reproduction {

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use dilatant::plot::Mark;
-use dilatant::reproduce::{Options, reproduce};
+use dilatant::reproduce::{COLUMN_K2, Options, box_jobs, reproduce};
 use dilatant::runner::{Status, default_threads};
 
 /// The cells of the report's table row that starts with `| label |`.
@@ -39,6 +39,7 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
         quick: true,
         progress: false,
         interrupt: Arc::new(AtomicBool::new(false)),
+        boxes: false,
     };
     let done = reproduce(&opts).unwrap();
     for r in &done.results {
@@ -217,4 +218,36 @@ fn the_quick_reproduction_draws_every_figure_and_reports_every_quantity() {
         assert_eq!(r.status, Status::Unchanged, "{}", r.name);
     }
     assert_eq!(std::fs::read_to_string(&again.report).unwrap(), report);
+}
+
+/// `reproduce --box` pairs each box with two columns of the same bed, y
+/// mesh and settings, one at the box's K2 and one at K2 = 1 (figure 15).
+#[test]
+fn each_box_comes_with_its_columns_at_its_own_k2_and_at_one() {
+    let runs = std::path::Path::new("runs");
+    for quick in [false, true] {
+        let boxes = box_jobs(quick, runs).unwrap();
+        let phi0: Vec<&str> = boxes.iter().map(|b| b.phi0).collect();
+        assert_eq!(phi0, ["0.566", "0.580", "0.592"]);
+        for b in &boxes {
+            let m = &b.boxed.case.mesh;
+            assert!(!m.is_column(), "{}", b.boxed.name);
+            assert_eq!(b.boxed.case.bed.phi0, Some(b.phi0.parse().unwrap()));
+            assert_eq!(b.boxed.case.dilatancy.k2, 0.01);
+            assert_eq!(b.boxed.case.time.end, if quick { 100.0 } else { 800.0 });
+            let k2: Vec<f64> = b.columns.iter().map(|c| c.case.dilatancy.k2).collect();
+            assert_eq!(k2, [0.01, COLUMN_K2]);
+            for c in &b.columns {
+                let cm = &c.case.mesh;
+                assert!(cm.is_column(), "{}", c.name);
+                assert_eq!(
+                    (cm.cells_y, cm.height, cm.grading),
+                    (m.cells_y, m.height, m.grading)
+                );
+                assert_eq!(c.case.bed.phi0, b.boxed.case.bed.phi0);
+                assert_eq!(c.case.time.end, b.boxed.case.time.end);
+                assert_ne!(c.dir, b.boxed.dir);
+            }
+        }
+    }
 }
