@@ -55,6 +55,8 @@ pub struct Numerics {
     /// Consecutive Newton failures in one step that raise the rescue level
     /// (the lagged-viscosity threshold × `rescue_factor`).
     pub rescue_after_failures: usize,
+    /// Error-test rejections in one step that raise the rescue level.
+    pub rescue_after_rejections: usize,
     /// Factor on the lagged-viscosity threshold per rescue level.
     pub rescue_factor: f64,
     /// Highest rescue level.
@@ -132,6 +134,7 @@ impl Default for Numerics {
             window_max_rows: 24,
             newton_failure_factor: 0.5,
             rescue_after_failures: 3,
+            rescue_after_rejections: 8,
             rescue_factor: 100.0,
             rescue_max_level: 3,
             rescue_hold_steps: 50,
@@ -258,6 +261,12 @@ impl Numerics {
             self.rescue_after_failures,
             1,
             100,
+        ));
+        check(integer(
+            &key("rescue_after_rejections"),
+            self.rescue_after_rejections,
+            1,
+            1000,
         ));
         check(real(&key("rescue_factor"), self.rescue_factor, 1.0, 1e6));
         check(integer(

@@ -123,8 +123,11 @@ fn a_periodic_row_of_columns_is_the_column() {
                 worst = worst.max(d);
             }
         }
+        // The row is solved by GMRES on the columns (the default off the
+        // column), which conserves to its tolerance: 1e-10 (the direct
+        // solve's 1e-12 is `a_tilted_closed_box_conserves_its_grains`).
         let change = (b.grain_volume_final - b.grain_volume_initial).abs() / b.grain_volume_initial;
-        assert!(change < 1e-12, "{closures}: grain volume {change:e}");
+        assert!(change < 1e-10, "{closures}: grain volume {change:e}");
         eprintln!(
             "{closures}, φ0 = {phi0}: steps {} / {}, series within {worst:e} of their largest",
             a.stats.steps, b.stats.steps

@@ -943,6 +943,7 @@ impl Stepper {
     fn step_inner(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let mut h = self.dt.min(h_limit).min(self.opts.dt_max);
         let mut failures = 0;
+        let mut rejections = 0;
         let mut last_reason = String::from("the first attempt was already below dt_min");
         loop {
             if h < self.opts.dt_min {
@@ -986,6 +987,14 @@ impl Stepper {
                          at {ratio:.2e} × its weight"
                     );
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
+                    // An error that does not shrink with the step is a
+                    // switch flipping inside it: lag as after Newton failures.
+                    rejections += 1;
+                    let every = self.opts.rescue_after_rejections;
+                    if rejections % every == 0 && self.rescue_level < self.opts.rescue_max_level {
+                        self.set_rescue(self.rescue_level + 1);
+                        self.stats.rescues += 1;
+                    }
                 }
                 Attempt::NewtonFailed(reason) => {
                     if self.trace.fail {
