@@ -418,7 +418,7 @@ impl SparseLu {
         let n = self.n;
         let rs = self.row_scale.clone();
         let rs = &rs;
-        let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let norm = |v: &[f64]| dot(v, v).sqrt();
         let r0: Vec<f64> = b.iter().zip(rs).map(|(bi, s)| bi * s).collect();
         let beta = norm(&r0);
         if beta == 0.0 {
@@ -443,7 +443,7 @@ impl SparseLu {
             // Modified Gram-Schmidt.
             let mut col = vec![0.0; k + 2];
             for (i, v) in basis.iter().enumerate() {
-                let d: f64 = w.iter().zip(v).map(|(a, b)| a * b).sum();
+                let d = dot(&w, v);
                 col[i] = d;
                 for (wi, vi) in w.iter_mut().zip(v) {
                     *wi -= d * vi;
@@ -495,6 +495,26 @@ impl SparseLu {
         }
         (None, max_it)
     }
+}
+
+/// Σ a_k b_k in eight interleaved partial sums, added in a fixed order: it
+/// vectorises (a single running sum cannot be reordered) and gives the same
+/// bits on every run.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    const L: usize = 8;
+    let mut acc = [0.0f64; L];
+    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..L {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut sum = ra.iter().zip(rb).map(|(x, y)| x * y).sum::<f64>();
+    for v in acc {
+        sum += v;
+    }
+    sum
 }
 
 impl Sink for SparseLu {
