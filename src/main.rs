@@ -114,7 +114,7 @@ enum Command {
         quick: bool,
         /// Also the 2-D box of §3.5 at φ0 = 0.566, 0.580, 0.592, each with
         /// its column at the box's K2 and at K2 = 1: figure 15 and the
-        /// box's fields (hours; with --quick, the quick box: minutes).
+        /// box's fields (tens of minutes; with --quick, the quick box: minutes).
         #[arg(long = "box")]
         boxes: bool,
         /// No progress bar.
