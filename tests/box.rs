@@ -207,6 +207,19 @@ fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
     }
 }
 
+/// A loose bed (60 cells) at the tilt in a closed box of `nx` columns
+/// 0.012 m long in all, graded ×`ratio` towards both walls: the case, the
+/// box's grid and its state, the column copied along x.
+fn loose_box(nx: usize, ratio: f64) -> (Simulation, Grid, Vec<f64>) {
+    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
+    let grid = Grid {
+        x: Axis::graded_both_ends(nx, 0.012, ratio, false),
+        y: sim.settle_grid.y.clone(),
+    };
+    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &Layout::new(&grid));
+    (sim, grid, x)
+}
+
 /// A bed tilted to 25° in a closed box flows towards the lower wall; its
 /// grain volume is conserved to 1e-12 with the direct sparse solver and to
 /// 1e-10 with each Krylov path: GMRES on lagged factors (and the direct
@@ -214,13 +227,8 @@ fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
 /// here solves every system itself.
 #[test]
 fn a_tilted_closed_box_conserves_its_grains() {
-    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
-    let grid = Grid {
-        x: Axis::graded_both_ends(6, 0.012, 2.0, false),
-        y: sim.settle_grid.y.clone(),
-    };
+    let (sim, grid, x) = loose_box(6, 2.0);
     let l = Layout::new(&grid);
-    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
     for (linear, bound) in [
         (Linear::Direct, 1e-12),
         (Linear::Krylov, 1e-10),
@@ -254,19 +262,14 @@ fn a_tilted_closed_box_conserves_its_grains() {
     }
 }
 
-/// The Krylov path (GMRES, preconditioned by the coarse correction and the
-/// column sweeps) solves a Newton system of a graded closed box with a
+/// The Krylov path (GMRES, preconditioned by the sweep over the x-columns)
+/// solves a Newton system of a graded closed box with a
 /// moving bed to its tolerance in a bounded number of iterations, and its
 /// solution is the direct solve's.
 #[test]
 fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
-    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
-    let grid = Grid {
-        x: Axis::graded_both_ends(8, 0.012, 3.0, false),
-        y: sim.settle_grid.y.clone(),
-    };
+    let (sim, grid, x) = loose_box(8, 3.0);
     let l = Layout::new(&grid);
-    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
     let opts = Numerics {
         linear: Linear::Direct,
         ..sim.case.solver.clone()
