@@ -45,7 +45,8 @@ pub enum Method {
         tolerance: f64,
         max_iterations: usize,
     },
-    /// GMRES preconditioned by the current Jacobian's x-columns (a structured grid of `nx` × `ny` cells, unknowns as in
+    /// GMRES preconditioned by the current Jacobian's x-columns (a
+    /// structured grid of `nx` × `ny` cells, unknowns as in
     /// [`crate::solver::layout`]), each column solved exactly by the banded
     /// LU of the 1-D path in a symmetric block Gauss–Seidel sweep. Solved
     /// directly after `max_iterations` without convergence.
