@@ -123,13 +123,15 @@ fn box_figures_and_report(boxes: &[BoxJobs], out: &Path) -> Result<(Vec<PathBuf>
          smallest p*_probe | at t* | largest p*_probe | at t* |\n|---|---|---|---|---|---|---|---|"
     );
     for b in boxes {
-        let with: Vec<PathBuf> = b
-            .columns
+        let jobs: Vec<&Job> = std::iter::once(&b.boxed).chain(&b.columns).collect();
+        let summaries: Vec<_> = jobs.iter().map(|j| finished(j)).collect();
+        let with: Vec<PathBuf> = jobs[1..]
             .iter()
-            .filter(|c| finished(c).is_some())
-            .map(|c| c.dir.clone())
+            .zip(&summaries[1..])
+            .filter(|(_, s)| s.is_some())
+            .map(|(c, _)| c.dir.clone())
             .collect();
-        if finished(&b.boxed).is_some() {
+        if summaries[0].is_some() {
             let dir = out.join(format!("box_phi0={}", b.phi0));
             files.extend(
                 crate::plot_run::plot_dir(&b.boxed.dir, &dir, &with).map_err(|e| match e {
@@ -137,36 +139,27 @@ fn box_figures_and_report(boxes: &[BoxJobs], out: &Path) -> Result<(Vec<PathBuf>
                 })?,
             );
         }
-        for job in std::iter::once(&b.boxed).chain(&b.columns) {
-            let cells = match (finished(job), Run::load(&job.dir)) {
+        for (job, summary) in jobs.iter().zip(summaries) {
+            let cells = match (summary, Run::load(&job.dir)) {
                 (Some(s), Ok(run)) => {
                     let (tv, vs, ps) = (
                         s["time_scale"].as_f64().unwrap_or(f64::NAN),
                         s["velocity_scale"].as_f64().unwrap_or(f64::NAN),
                         s["pressure_scale"].as_f64().unwrap_or(f64::NAN),
                     );
-                    let (t, u, p) = (
-                        run.series.col("t"),
-                        run.series.col("u_probe"),
-                        run.series.col("p_probe"),
-                    );
-                    let pick = |better: &dyn Fn(f64, f64) -> bool, v: &[f64]| {
-                        (0..v.len().min(t.len()))
-                            .filter(|&k| v[k].is_finite())
-                            .fold(None, |best: Option<usize>, k| match best {
-                                Some(b) if !better(v[k], v[b]) => Some(b),
-                                _ => Some(k),
-                            })
-                    };
-                    let cell = |k: Option<usize>, v: &[f64], scale: f64| match k {
-                        Some(k) => format!("{:.4} | {:.3e}", v[k] / scale, t[k] / tv),
-                        None => "– | –".into(),
+                    let cell = |column: &str, smallest: bool, scale: f64| {
+                        let (v, t) = extreme(&run, column, f64::NEG_INFINITY, smallest);
+                        if v.is_nan() {
+                            "– | –".to_string()
+                        } else {
+                            format!("{:.4} | {:.3e}", v / scale, t / tv)
+                        }
                     };
                     format!(
                         "{} | {} | {}",
-                        cell(pick(&|a, b| a > b, u), u, vs),
-                        cell(pick(&|a, b| a < b, p), p, ps),
-                        cell(pick(&|a, b| a > b, p), p, ps)
+                        cell("u_probe", false, vs),
+                        cell("p_probe", true, ps),
+                        cell("p_probe", false, ps)
                     )
                 }
                 _ => "not finished | | | | |".into(),
@@ -870,15 +863,21 @@ const AFTER_TILT: f64 = 1.0;
 
 /// The lowest basal pore pressure after [`AFTER_TILT`], and when.
 fn min_after_tilt(run: &Run) -> (f64, f64) {
-    let (t, p) = (run.series.col("t"), run.series.col("p_bottom"));
+    extreme(run, "p_bottom", AFTER_TILT, true)
+}
+
+/// The smallest (or largest) finite value of series `column` at t > `after`,
+/// and its time; NaNs if there is none.
+fn extreme(run: &Run, column: &str, after: f64, smallest: bool) -> (f64, f64) {
+    let (t, v) = (run.series.col("t"), run.series.col(column));
     t.iter()
-        .zip(p)
-        .filter(|(t, p)| **t > AFTER_TILT && p.is_finite())
-        .fold((f64::NAN, f64::NAN), |(pm, tm), (t, p)| {
-            if pm.is_nan() || *p < pm {
-                (*p, *t)
+        .zip(v)
+        .filter(|(t, v)| **t > after && v.is_finite())
+        .fold((f64::NAN, f64::NAN), |(vm, tm), (t, v)| {
+            if vm.is_nan() || (smallest && *v < vm) || (!smallest && *v > vm) {
+                (*v, *t)
             } else {
-                (pm, tm)
+                (vm, tm)
             }
         })
 }
