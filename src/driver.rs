@@ -17,7 +17,7 @@ use crate::simulation::{Checkpoint, Observer, RunError, Simulation, Stage, Stop}
 use crate::solver::stepper::Trace;
 
 /// What a front end shows while a run goes.
-pub trait Monitor {
+pub trait Monitor: Send {
     /// After every accepted step: stage, time in the stage, its end, step.
     fn progress(&mut self, _stage: Stage, _t: f64, _t_end: f64, _dt: f64) {}
     /// A warning (issued once per condition).

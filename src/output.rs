@@ -489,7 +489,7 @@ pub struct RunDir {
     /// Locked while this value lives; the lock is released on drop.
     _lock: File,
     /// The time series and profiles formatted so far.
-    cache: std::cell::RefCell<(CsvCache, CsvCache)>,
+    cache: std::sync::Mutex<(CsvCache, CsvCache)>,
 }
 
 /// Why a run directory cannot be used.
@@ -577,7 +577,7 @@ impl RunDir {
         profiles: &[Profile],
         slope: &[SlopeRow],
     ) -> std::io::Result<()> {
-        let mut cache = self.cache.borrow_mut();
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         let (ts, pr) = &mut *cache;
         write_atomic(&self.dir.join("timeseries.csv"), ts.timeseries(samples))?;
         write_atomic(&self.dir.join("profiles.csv"), pr.profiles(profiles))?;

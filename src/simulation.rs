@@ -111,7 +111,7 @@ pub struct Checkpoint {
 }
 
 /// What a run hands to its caller while it goes.
-pub trait Observer {
+pub trait Observer: Send {
     /// A checkpoint to store: periodically, when a run stops early, and at
     /// its end (a finished run can be extended from it).
     fn checkpoint(&mut self, _c: &Checkpoint) -> Result<(), RunError> {
@@ -473,7 +473,23 @@ impl Simulation {
 
     /// Runs from the start, or from a checkpoint of this case (whose
     /// `time.end` may be extended).
+    ///
+    /// Off the column, where the assembly is parallel, the run goes on a
+    /// thread of the rayon pool: each parallel pass then starts on this
+    /// thread at once, and only the other half waits for a woken thread.
     pub fn run_from(
+        &self,
+        observer: &mut dyn Observer,
+        resume: Option<Checkpoint>,
+    ) -> Result<Outcome, RunError> {
+        if self.grid.is_column() {
+            self.run_here(observer, resume)
+        } else {
+            rayon::scope(|_| self.run_here(observer, resume))
+        }
+    }
+
+    fn run_here(
         &self,
         observer: &mut dyn Observer,
         resume: Option<Checkpoint>,

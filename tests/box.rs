@@ -14,6 +14,7 @@ use dilatant::simulation::{Outcome, Simulation, tile_column};
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
 use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS};
+use dilatant::solver::lin::NoJacobian;
 use dilatant::solver::stepper::Stepper;
 
 /// A case with `sets`, and its column's state at the tilt (static bed).
@@ -262,29 +263,116 @@ fn a_tilted_closed_box_conserves_its_grains() {
     }
 }
 
+/// The graded loose box of 8 columns 1 s after the tilt (its bed moving),
+/// and the BDF1 coefficients of a step of 10 ms from there.
+fn moving_box() -> (Stepper, Bdf) {
+    let (sim, grid, x) = loose_box(8, 3.0);
+    let opts = Numerics {
+        linear: Linear::Direct,
+        ..sim.case.solver.clone()
+    };
+    let mut s = Stepper::new(tilted(&sim, grid, &opts), opts.clone(), 0.0, x);
+    while s.t < 1.0 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    let bdf = Bdf {
+        c0: 1.0 / 0.01,
+        hist: s.x.iter().map(|v| -v / 0.01).collect(),
+    };
+    (s, bdf)
+}
+
+/// What an assembly produced, as bits: the residual and the Jacobian's
+/// merged entries.
+type Bits = (Vec<u64>, Vec<(usize, usize, u64)>);
+
+fn bits(r: &[f64], a: &SparseLu) -> Bits {
+    let entries = a.entries().into_iter().map(|(c, r, v)| (c, r, v.to_bits()));
+    (r.iter().map(|v| v.to_bits()).collect(), entries.collect())
+}
+
+/// One way to assemble at a state into a workspace, residual and matrix;
+/// `true` at the first assembly (the viscosities are frozen there).
+type Assembler<'a> = dyn Fn(&[f64], &mut Workspace, &mut [f64], &mut SparseLu, bool) + 'a;
+
+/// The parallel assembly is the single-thread one bit for bit, whatever
+/// the number of windows of rows and of threads: the residual and the
+/// Jacobian of a first assembly (every entry outside the pattern) and of a
+/// later one (into the pattern), a residual-only assembly, and the
+/// viscosities frozen at the predictor.
+#[test]
+fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
+    let (s, bdf) = moving_box();
+    let d = &s.disc;
+    let n = d.len();
+    let later: Vec<f64> =
+        s.x.iter()
+            .enumerate()
+            .map(|(k, v)| v * (1.0 + 1e-3 * (k as f64).sin()))
+            .collect();
+    // First assembly at the state, the frozen viscosities recorded; a
+    // solve builds the pattern; the next assembly, at `later`, fills it.
+    let assemble = |assemble: &Assembler| {
+        let mut ws = Workspace::new(&d.grid);
+        let mut a = SparseLu::new(n, Method::Direct);
+        let mut r = vec![0.0; n];
+        assemble(&s.x, &mut ws, &mut r, &mut a, true);
+        let first = bits(&r, &a);
+        let mut b: Vec<f64> = r.iter().map(|v| -v).collect();
+        a.solve(&mut b).expect("solves");
+        a.clear();
+        assemble(&later, &mut ws, &mut r, &mut a, false);
+        let second = bits(&r, &a);
+        r.fill(0.0);
+        d.assemble_parallel(&later, &bdf, &mut ws, &mut r, &mut NoJacobian);
+        let values: Vec<u64> = r.iter().map(|v| v.to_bits()).collect();
+        (first, second, values)
+    };
+    let reference = assemble(&|x, ws, r, a, freeze| {
+        if freeze {
+            d.freeze_and_assemble(x, &bdf, ws, r, a);
+        } else {
+            d.assemble(x, &bdf, ws, r, a);
+        }
+    });
+    assert!(reference.1.1.len() > 10 * n, "a Jacobian was assembled");
+    for windows in [2, 3, 5, 15] {
+        let got = assemble(&|x, ws, r, a, freeze| {
+            if freeze {
+                d.freeze_viscosity(x, ws);
+            }
+            d.assemble_windows(x, &bdf, ws, r, a, windows);
+        });
+        assert!(got == reference, "{windows} windows");
+    }
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool");
+        let got = pool.install(|| {
+            assemble(&|x, ws, r, a, freeze| {
+                if freeze {
+                    d.freeze_and_assemble_parallel(x, &bdf, ws, r, a);
+                } else {
+                    d.assemble_parallel(x, &bdf, ws, r, a);
+                }
+            })
+        });
+        assert!(got == reference, "{threads} threads");
+    }
+}
+
 /// The Krylov path (GMRES, preconditioned by the sweep over the x-columns)
 /// solves a Newton system of a graded closed box with a
 /// moving bed to its tolerance in a bounded number of iterations, and its
 /// solution is the direct solve's.
 #[test]
 fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
-    let (sim, grid, x) = loose_box(8, 3.0);
-    let l = Layout::new(&grid);
-    let opts = Numerics {
-        linear: Linear::Direct,
-        ..sim.case.solver.clone()
-    };
-    let mut s = Stepper::new(tilted(&sim, grid.clone(), &opts), opts.clone(), 0.0, x);
-    while s.t < 1.0 {
-        s.step(f64::INFINITY).expect("steps");
-    }
-    // The Newton system of a BDF1 step of 10 ms from the state reached.
+    let (s, bdf) = moving_box();
+    let l = s.disc.layout;
     let d = &s.disc;
     let n = d.len();
-    let bdf = Bdf {
-        c0: 1.0 / 0.01,
-        hist: s.x.iter().map(|v| -v / 0.01).collect(),
-    };
     let mut ws = Workspace::new(&d.grid);
     d.freeze_viscosity(&s.x, &mut ws);
     let tolerance = 1e-10;

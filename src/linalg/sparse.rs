@@ -28,10 +28,12 @@
 
 use super::{BlockBanded, LinearError};
 use crate::solver::layout::NV;
-use crate::solver::lin::Sink;
+use crate::solver::lin::{Sink, WindowedSink};
 use faer::prelude::{Reborrow, Solve};
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use rayon::prelude::*;
+use std::ops::Range;
 
 /// How [`SparseLu::solve`] solves.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -106,8 +108,118 @@ pub struct SparseLu {
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     scaled: Vec<f64>,
+    /// The windows' entries of a parallel assembly.
+    parts: Vec<PartBuffer>,
+    /// Entries of the pattern in the rows before each row (n + 1 of them).
+    entries_before: Vec<usize>,
     pub stats: SparseStats,
 }
+
+/// The entries one window of rows adds during a parallel assembly: its own
+/// copy of the pattern's values and its entries outside the pattern.
+#[derive(Default)]
+struct PartBuffer {
+    values: Vec<f64>,
+    extra: Vec<(usize, usize, f64)>,
+}
+
+/// The sink of one window of rows ([`WindowedSink`]): entries of other rows
+/// are dropped.
+pub struct SparsePart<'a> {
+    col_ptr: &'a [usize],
+    row_idx: &'a [usize],
+    rows: Range<usize>,
+    values: &'a mut [f64],
+    extra: &'a mut Vec<(usize, usize, f64)>,
+}
+
+impl Sink for SparsePart<'_> {
+    #[inline]
+    fn add(&mut self, row: usize, col: u32, value: f64) {
+        if !self.rows.contains(&row) {
+            return;
+        }
+        let c = col as usize;
+        let (a, b) = (self.col_ptr[c], self.col_ptr[c + 1]);
+        match self.row_idx[a..b].binary_search(&row) {
+            Ok(k) => self.values[a + k] += value,
+            Err(_) => self.extra.push((c, row, value)),
+        }
+    }
+}
+
+impl WindowedSink for SparseLu {
+    type Part<'a> = SparsePart<'a>;
+
+    /// Each part adds into its own zeroed copy of the values; the copies are
+    /// then added to the matrix entry by entry, each entry taken from the
+    /// part of its row (which only wrote its rows: the copies are zero
+    /// again), and the parts' entries outside the pattern are appended
+    /// window after window, so that [`SparseLu::solve`] merges every entry's
+    /// contributions in the order of one sequential assembly.
+    fn fill_windows<T, F>(&mut self, windows: &[Range<usize>], items: &mut [T], fill: F)
+    where
+        T: Send,
+        F: for<'p> Fn(&mut T, &mut SparsePart<'p>) + Sync,
+    {
+        assert_eq!(windows.len(), items.len(), "one item a window");
+        let nnz = self.row_idx.len();
+        self.parts.resize_with(windows.len(), PartBuffer::default);
+        let parts = &mut self.parts[..windows.len()];
+        let (col_ptr, row_idx) = (&self.col_ptr[..], &self.row_idx[..]);
+        parts
+            .par_iter_mut()
+            .zip(windows.par_iter())
+            .zip(items.par_iter_mut())
+            .for_each(|((buffer, rows), item)| {
+                if buffer.values.len() != nnz {
+                    buffer.values = vec![0.0; nnz];
+                }
+                buffer.extra.clear();
+                let mut part = SparsePart {
+                    col_ptr,
+                    row_idx,
+                    rows: rows.clone(),
+                    values: &mut buffer.values,
+                    extra: &mut buffer.extra,
+                };
+                fill(item, &mut part);
+            });
+        // The parts' values by chunk of entries, to take (and zero) an
+        // entry from the part of its row.
+        let mut chunks: Vec<Vec<&mut [f64]>> = Vec::new();
+        for buffer in parts.iter_mut() {
+            for (c, values) in buffer.values.chunks_mut(MERGE_CHUNK).enumerate() {
+                if c == chunks.len() {
+                    chunks.push(Vec::with_capacity(windows.len()));
+                }
+                chunks[c].push(values);
+            }
+        }
+        let window_of = |row: usize| windows.partition_point(|w| w.end <= row);
+        self.values
+            .par_chunks_mut(MERGE_CHUNK)
+            .zip(row_idx.par_chunks(MERGE_CHUNK))
+            .zip(chunks.par_iter_mut())
+            .for_each(|((values, rows), parts)| {
+                for (k, (v, &row)) in values.iter_mut().zip(rows).enumerate() {
+                    if let Some(part) = parts.get_mut(window_of(row)) {
+                        *v += std::mem::take(&mut part[k]);
+                    }
+                }
+            });
+        for buffer in &mut self.parts[..windows.len()] {
+            self.extra.append(&mut buffer.extra);
+        }
+    }
+
+    fn entries_before(&self, row: usize) -> Option<usize> {
+        (self.entries_before[self.n] > 0).then(|| self.entries_before[row])
+    }
+}
+
+/// Entries of the pattern per task of the merge of a parallel assembly.
+const MERGE_CHUNK: usize = 1 << 14;
 
 impl SparseLu {
     pub fn new(n: usize, method: Method) -> SparseLu {
@@ -142,6 +254,8 @@ impl SparseLu {
             row_scale: vec![0.0; n],
             col_scale: vec![0.0; n],
             scaled: Vec::new(),
+            parts: Vec::new(),
+            entries_before: vec![0; n + 1],
             stats: SparseStats::default(),
         }
     }
@@ -181,12 +295,10 @@ impl SparseLu {
         }
     }
 
-    /// Merges the entries met outside the pattern into it (summing in the
-    /// order they were added, after the pattern's own value).
-    fn merge_extra(&mut self) {
-        if self.extra.is_empty() {
-            return;
-        }
+    /// The assembled matrix as (column, row, value), sorted by column then
+    /// row: the pattern's entries with those met outside it summed in, in
+    /// the order they were added after the pattern's own value.
+    pub fn entries(&self) -> Vec<(usize, usize, f64)> {
         let mut entries: Vec<(usize, usize, f64)> =
             Vec::with_capacity(self.row_idx.len() + self.extra.len());
         for c in 0..self.n {
@@ -194,25 +306,43 @@ impl SparseLu {
                 entries.push((c, self.row_idx[k], self.values[k]));
             }
         }
-        entries.append(&mut self.extra);
+        entries.extend_from_slice(&self.extra);
         // Stable: equal (col, row) keep their order of addition.
         entries.sort_by_key(|&(c, r, _)| (c, r));
+        let mut merged: Vec<(usize, usize, f64)> = Vec::with_capacity(entries.len());
+        for (c, r, v) in entries {
+            match merged.last_mut() {
+                Some(last) if (last.0, last.1) == (c, r) => last.2 += v,
+                _ => merged.push((c, r, v)),
+            }
+        }
+        merged
+    }
+
+    /// Merges the entries met outside the pattern into it ([`SparseLu::entries`]).
+    fn merge_extra(&mut self) {
+        if self.extra.is_empty() {
+            return;
+        }
+        let entries = self.entries();
+        self.extra.clear();
         self.row_idx.clear();
         self.values.clear();
         self.col_ptr.fill(0);
-        let mut last: Option<(usize, usize)> = None;
         for (c, r, v) in entries {
-            if last == Some((c, r)) {
-                *self.values.last_mut().expect("an entry precedes") += v;
-            } else {
-                self.row_idx.push(r);
-                self.values.push(v);
-                self.col_ptr[c + 1] += 1;
-                last = Some((c, r));
-            }
+            self.row_idx.push(r);
+            self.values.push(v);
+            self.col_ptr[c + 1] += 1;
         }
         for c in 0..self.n {
             self.col_ptr[c + 1] += self.col_ptr[c];
+        }
+        self.entries_before.fill(0);
+        for &r in &self.row_idx {
+            self.entries_before[r + 1] += 1;
+        }
+        for r in 0..self.n {
+            self.entries_before[r + 1] += self.entries_before[r];
         }
         self.pattern = None;
         self.symbolic = None;

@@ -25,16 +25,25 @@
 //! Every quantity is a [`Lin`] so the same code yields the Jacobian.
 
 use super::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
-use super::lin::{Lin, Sink, emit, emit_product};
+use super::lin::{Lin, Sink, WindowedSink, emit, emit_product};
 use crate::closures::{Closures, strain};
 use crate::mesh::Grid;
 use crate::numerics::Numerics;
+use rayon::prelude::*;
+use std::ops::Range;
 
 /// Rows beyond a residual window whose cell and corner quantities are
 /// computed: its residuals read them one row away (the test
 /// `windowed_residual_equals_full_residual_in_its_rows` fails with 0), and
 /// one more is a margin.
 const HALO: usize = 2;
+
+/// Grids with fewer cells are assembled on one thread: below this a
+/// parallel pass costs more in start-up than it saves.
+const PARALLEL_CELLS: usize = 256;
+
+/// Rows of cells per window of a parallel assembly, at the fewest on average.
+const WINDOW_ROWS: usize = 4;
 
 /// Content difference below which |φ_lo - φ_hi| is smoothed in the
 /// positivity correction of the upwind donor (docs/NUMERICS.md §6 item 4).
@@ -79,13 +88,75 @@ pub struct Discretisation {
     pub ghost_pressure: f64,
     /// Velocity over which upwinding switches donor smoothly [m s^-1].
     pub upwind_width: f64,
-    /// Set during a residual-only assembly ([`Sink::JACOBIAN`] false).
-    values_only: std::cell::Cell<bool>,
     /// The grid is one periodic column: x has a single cell that is its own
     /// neighbour, so every x-difference is identically zero and the terms
     /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
     /// on y-faces, x-advection) cancel exactly. They are skipped.
     flat_x: bool,
+}
+
+/// The state an assembly reads, and whether it is residual-only
+/// ([`Sink::JACOBIAN`] false): then every unknown is a constant.
+#[derive(Clone, Copy)]
+struct At<'a> {
+    x: &'a [f64],
+    values_only: bool,
+}
+
+impl std::ops::Index<usize> for At<'_> {
+    type Output = f64;
+
+    #[inline]
+    fn index(&self, k: usize) -> &f64 {
+        &self.x[k]
+    }
+}
+
+/// Runs `f(row, a_row, b_row)` over the consecutive rows of `len` items of
+/// `a` and `b`, on several threads if `par`. Each row is computed by the
+/// same code either way, so the results do not depend on `par`.
+fn by_rows<A: Send, B: Send>(
+    a: &mut [A],
+    b: &mut [B],
+    len: usize,
+    par: bool,
+    f: impl Fn(usize, &mut [A], &mut [B]) + Sync,
+) {
+    if par {
+        a.par_chunks_mut(len)
+            .zip(b.par_chunks_mut(len))
+            .enumerate()
+            .for_each(|(row, (a, b))| f(row, a, b));
+    } else {
+        for (row, (a, b)) in a.chunks_mut(len).zip(b.chunks_mut(len)).enumerate() {
+            f(row, a, b);
+        }
+    }
+}
+
+/// `windows` consecutive windows of the `ny` rows of cells, with about the
+/// same number of Jacobian entries each where `entries_before(j)` (those in
+/// the rows before row j) is known, else of the same number of rows.
+fn balanced_windows(
+    ny: usize,
+    windows: usize,
+    entries_before: impl Fn(usize) -> Option<usize>,
+) -> Vec<Range<usize>> {
+    let mut starts = vec![0];
+    for w in 1..windows {
+        let even = w * ny / windows;
+        let start = match entries_before(ny) {
+            Some(total) => {
+                let share = |j: usize| entries_before(j).unwrap_or(0) * windows;
+                (0..ny).find(|&j| share(j) >= w * total).unwrap_or(even)
+            }
+            None => even,
+        };
+        let last = starts[w - 1];
+        starts.push(start.clamp(last + 1, ny - (windows - w)));
+    }
+    starts.push(ny);
+    starts.windows(2).map(|s| s[0]..s[1]).collect()
 }
 
 /// Cell-centred quantities shared by several equations.
@@ -135,6 +206,8 @@ pub struct Workspace {
     frozen_corners: Vec<Option<f64>>,
     /// Whether `prepare` should record the frozen viscosities.
     recording: bool,
+    /// The residual of each window of a parallel assembly.
+    window_r: Vec<Vec<f64>>,
 }
 
 impl Workspace {
@@ -160,6 +233,7 @@ impl Workspace {
             frozen_cells: vec![None; grid.cells()],
             frozen_corners: vec![None; corners],
             recording: false,
+            window_r: Vec::new(),
         }
     }
 }
@@ -208,7 +282,6 @@ impl Discretisation {
             dry_phi: numerics.dry_phi,
             dry_time: numerics.dry_time,
             dilute_phi: numerics.dilute_phi,
-            values_only: std::cell::Cell::new(false),
             flat_x: grid.is_column(),
             grid,
             layout,
@@ -236,7 +309,7 @@ impl Discretisation {
 
     /// u_x of `phase` (0 solid, 1 fluid) on x-face f of row j.
     #[inline]
-    fn u(&self, x: &[f64], f: usize, j: usize, phase: usize) -> Lin<1> {
+    fn u(&self, x: At<'_>, f: usize, j: usize, phase: usize) -> Lin<1> {
         if self.grid.x.is_wall(f) {
             Lin::cst(0.0)
         } else {
@@ -247,7 +320,7 @@ impl Discretisation {
 
     /// u_y of `phase` on y-face g of column i.
     #[inline]
-    fn v(&self, x: &[f64], i: usize, g: usize, phase: usize) -> Lin<1> {
+    fn v(&self, x: At<'_>, i: usize, g: usize, phase: usize) -> Lin<1> {
         if self.grid.y.is_wall(g) {
             Lin::cst(0.0)
         } else {
@@ -257,7 +330,7 @@ impl Discretisation {
     }
 
     #[inline]
-    fn cell_var(&self, x: &[f64], (i, j): (usize, usize), var: usize) -> Lin<1> {
+    fn cell_var(&self, x: At<'_>, (i, j): (usize, usize), var: usize) -> Lin<1> {
         self.unknown(x, self.layout.idx(i, j, var))
     }
 
@@ -265,8 +338,8 @@ impl Discretisation {
     /// a residual-only assembly (every gradient is then empty, values are
     /// bit-identical).
     #[inline]
-    fn unknown(&self, x: &[f64], k: usize) -> Lin<1> {
-        if self.values_only.get() {
+    fn unknown(&self, x: At<'_>, k: usize) -> Lin<1> {
+        if x.values_only {
             Lin::cst(x[k])
         } else {
             Lin::var(k, x[k])
@@ -297,7 +370,7 @@ impl Discretisation {
     }
 
     /// Particle pressure P = max(p_c(φ, φ_pl) + p_ss, P_min) of a cell.
-    fn particle_pressure(&self, x: &[f64], c: (usize, usize)) -> Lin<4> {
+    fn particle_pressure(&self, x: At<'_>, c: (usize, usize)) -> Lin<4> {
         let phi = self.cell_var(x, c, PHI);
         let phi_pl = self.cell_var(x, c, PHI_PL);
         let p_ss = self.cell_var(x, c, P_SS);
@@ -364,8 +437,12 @@ impl Discretisation {
     /// values as constants. Everywhere else, in the whole bed, ν^s is fully
     /// implicit with its exact Jacobian (docs/NUMERICS.md §3 item 3, §6 item 2).
     pub fn freeze_viscosity(&self, x_ref: &[f64], ws: &mut Workspace) {
+        let at = At {
+            x: x_ref,
+            values_only: false,
+        };
         ws.recording = true;
-        self.prepare(x_ref, ws, 0..self.grid.ny());
+        self.prepare(at, ws, 0..self.grid.ny(), false);
         ws.recording = false;
     }
 
@@ -397,9 +474,11 @@ impl Discretisation {
         ws: &mut Workspace,
         rows: std::ops::Range<usize>,
     ) -> CellFields {
-        self.values_only.set(true);
-        self.prepare(x, ws, rows.clone());
-        self.values_only.set(false);
+        let at = At {
+            x,
+            values_only: true,
+        };
+        self.prepare(at, ws, rows.clone(), false);
         let nx = self.grid.nx();
         let mut f = CellFields {
             p: vec![f64::NAN; ws.cells.len()],
@@ -460,53 +539,92 @@ impl Discretisation {
 
     /// Computes the cell and corner quantities of `ws` at state `x`, in the
     /// rows of cells `rows` (all of them in a full assembly) and the halo
-    /// of [`HALO`] rows around them.
-    fn prepare(&self, x: &[f64], ws: &mut Workspace, rows: std::ops::Range<usize>) {
-        let (nx, ny) = (self.grid.nx(), self.grid.ny());
+    /// of [`HALO`] rows around them, row by row on several threads if `par`.
+    fn prepare(&self, x: At<'_>, ws: &mut Workspace, rows: Range<usize>, par: bool) {
+        let (nx, ny, cx) = (self.grid.nx(), self.grid.ny(), self.cx());
         let around = |h: usize, extra: usize| {
             rows.start.saturating_sub(h)..(rows.end + h + extra).min(ny + extra)
         };
-        for j in around(HALO, 0) {
-            for i in 0..nx {
-                let q = &mut ws.cells[j * nx + i];
-                q.p = self.particle_pressure(x, (i, j));
-                for ph in 0..2 {
-                    let dx = self.grid.x.width(i);
-                    let dy = self.grid.y.width(j);
-                    if self.flat_x {
-                        q.dxx[ph].reset(0.0);
-                    } else {
-                        q.dxx[ph].set_comb(&[
-                            (1.0 / dx, &self.u(x, i + 1, j, ph)),
-                            (-1.0 / dx, &self.u(x, i, j, ph)),
-                        ]);
-                    }
-                    q.dyy[ph].set_comb(&[
-                        (1.0 / dy, &self.v(x, i, j + 1, ph)),
-                        (-1.0 / dy, &self.v(x, i, j, ph)),
-                    ]);
+        let Workspace {
+            cells,
+            corners,
+            frozen_cells,
+            frozen_corners,
+            recording,
+            ..
+        } = ws;
+        let recording = *recording;
+        let (cell_rows, corner_rows) = (around(HALO, 0), around(HALO, 1));
+        let in_cells = cell_rows.start * nx..cell_rows.end * nx;
+        let in_corners = corner_rows.start * cx..corner_rows.end * cx;
+        // Particle pressure and normal strain rates.
+        by_rows(
+            &mut cells[in_cells.clone()],
+            &mut frozen_cells[in_cells.clone()],
+            nx,
+            par,
+            |row, qs, _| {
+                let j = cell_rows.start + row;
+                for (i, q) in qs.iter_mut().enumerate() {
+                    self.cell_rates(x, q, i, j);
                 }
+            },
+        );
+        // Corners: shear rates and viscosities.
+        let cells_now: &[CellQ] = cells;
+        by_rows(
+            &mut corners[in_corners.clone()],
+            &mut frozen_corners[in_corners],
+            cx,
+            par,
+            |row, qs, frozen| {
+                let g = corner_rows.start + row;
+                for (f, (q, frozen)) in qs.iter_mut().zip(frozen).enumerate() {
+                    self.corner(x, cells_now, f, g, q, frozen, recording);
+                }
+            },
+        );
+        // Cells: strain-rate norm, viscosities and deviatoric rates.
+        let corners_now: &[CornerQ] = corners;
+        by_rows(
+            &mut cells[in_cells.clone()],
+            &mut frozen_cells[in_cells],
+            nx,
+            par,
+            |row, qs, frozen| {
+                let j = cell_rows.start + row;
+                for (i, (q, frozen)) in qs.iter_mut().zip(frozen).enumerate() {
+                    self.cell_stress(x, corners_now, q, frozen, recording, (i, j));
+                }
+            },
+        );
+    }
+
+    /// Particle pressure and normal strain rates of cell (i, j) into `q`.
+    fn cell_rates(&self, x: At<'_>, q: &mut CellQ, i: usize, j: usize) {
+        q.p = self.particle_pressure(x, (i, j));
+        let dx = self.grid.x.width(i);
+        let dy = self.grid.y.width(j);
+        for ph in 0..2 {
+            if self.flat_x {
+                q.dxx[ph].reset(0.0);
+            } else {
+                q.dxx[ph].set_comb(&[
+                    (1.0 / dx, &self.u(x, i + 1, j, ph)),
+                    (-1.0 / dx, &self.u(x, i, j, ph)),
+                ]);
             }
-        }
-        let cx = self.cx();
-        for g in around(HALO, 1) {
-            for f in 0..cx {
-                let k = g * cx + f;
-                let frozen = &mut ws.frozen_corners[k];
-                self.corner(x, &ws.cells, f, g, &mut ws.corners[k], frozen, ws.recording);
-            }
-        }
-        for j in around(HALO, 0) {
-            for i in 0..nx {
-                self.cell_stress(x, ws, i, j);
-            }
+            q.dyy[ph].set_comb(&[
+                (1.0 / dy, &self.v(x, i, j + 1, ph)),
+                (-1.0 / dy, &self.v(x, i, j, ph)),
+            ]);
         }
     }
 
     #[allow(clippy::too_many_arguments)]
     fn corner(
         &self,
-        x: &[f64],
+        x: At<'_>,
         cells: &[CellQ],
         f: usize,
         g: usize,
@@ -550,8 +668,17 @@ impl Discretisation {
         self.fluid_viscosity(&phi, &strain, &p, &mut visc[1]);
     }
 
-    /// ‖D^s‖ and the normal stresses of cell (i, j); needs the corners.
-    fn cell_stress(&self, x: &[f64], ws: &mut Workspace, i: usize, j: usize) {
+    /// ‖D^s‖ and the normal stresses of cell (i, j) into `q`, from the
+    /// corners around it.
+    fn cell_stress(
+        &self,
+        x: At<'_>,
+        corners: &[CornerQ],
+        q: &mut CellQ,
+        frozen: &mut Option<f64>,
+        recording: bool,
+        (i, j): (usize, usize),
+    ) {
         let nx = self.grid.nx();
         let ip = if self.grid.x.periodic() {
             (i + 1) % nx
@@ -572,16 +699,12 @@ impl Discretisation {
         };
         let mut dxy = [Lin::<16>::cst(0.0); 2];
         for &c in cs {
-            let q = &ws.corners[c];
+            let corner = &corners[c];
             for ph in 0..2 {
-                dxy[ph].add(w, &q.dudy[ph]).add(w, &q.dvdx[ph]);
+                dxy[ph].add(w, &corner.dudy[ph]).add(w, &corner.dvdx[ph]);
             }
         }
-        let ci = self.cell_index(i, j);
-        let recording = ws.recording;
-        let q = &mut ws.cells[ci];
         self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0], &mut q.strain);
-        let frozen = &mut ws.frozen_cells[ci];
         self.solid_viscosity(&q.strain, &q.p, frozen, recording, &mut q.visc[0]);
         let phi = self.cell_var(x, (i, j), PHI);
         self.fluid_viscosity(&phi, &q.strain, &q.p, &mut q.visc[1]);
@@ -631,7 +754,7 @@ impl Discretisation {
     }
 
     /// Content of a face control volume that weighs on the face, φ^w.
-    fn weight_content(&self, x: &[f64], face: &Face) -> Lin<4> {
+    fn weight_content(&self, x: At<'_>, face: &Face) -> Lin<4> {
         let g = match face.dir {
             Dir::X => self.gravity[0],
             Dir::Y => self.gravity[1],
@@ -661,7 +784,7 @@ impl Discretisation {
     }
 
     /// Tangential velocity of `phase` averaged onto a face (4 neighbours).
-    fn tangential_velocity(&self, x: &[f64], face: &Face, phase: usize) -> Lin<4> {
+    fn tangential_velocity(&self, x: At<'_>, face: &Face, phase: usize) -> Lin<4> {
         let mut out = Lin::cst(0.0);
         match face.dir {
             Dir::X => {
@@ -694,7 +817,7 @@ impl Discretisation {
     /// Emits the two momentum residuals of one face.
     fn momentum<S: Sink>(
         &self,
-        x: &[f64],
+        x: At<'_>,
         bdf: &Bdf,
         ws: &Workspace,
         face: &Face,
@@ -834,7 +957,7 @@ impl Discretisation {
 
     /// Donor fraction and the solid and fluid volume fluxes through a face of
     /// area `area` (per unit span).
-    fn fluxes(&self, x: &[f64], face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
+    fn fluxes(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
         let us = self.unknown(x, face.slot);
         let uf = self.unknown(x, face.slot + 1);
         let phi_lo = self.cell_var(x, face.lo, PHI);
@@ -865,7 +988,7 @@ impl Discretisation {
     }
 
     /// Emits the mass and mixture contributions of one face to its cells.
-    fn face_fluxes<S: Sink>(&self, x: &[f64], face: &Face, area: f64, r: &mut [f64], sink: &mut S) {
+    fn face_fluxes<S: Sink>(&self, x: At<'_>, face: &Face, area: f64, r: &mut [f64], sink: &mut S) {
         let (fs, ff) = self.fluxes(x, face, area);
         let mut mix = fs;
         mix.add(1.0, &ff);
@@ -891,7 +1014,7 @@ impl Discretisation {
     }
 
     /// Upwind advection u^s·∇q of φ_pl and p_ss at cell c, into `out`.
-    fn advection(&self, x: &[f64], c: (usize, usize), out: &mut [Lin<32>; 2]) {
+    fn advection(&self, x: At<'_>, c: (usize, usize), out: &mut [Lin<32>; 2]) {
         let (i, j) = c;
         for o in out.iter_mut() {
             o.reset(0.0);
@@ -966,11 +1089,109 @@ impl Discretisation {
         ws: &mut Workspace,
         r: &mut [f64],
         sink: &mut S,
-        rows: std::ops::Range<usize>,
+        rows: Range<usize>,
     ) {
-        self.values_only.set(!S::JACOBIAN);
+        let at = At {
+            x,
+            values_only: !S::JACOBIAN,
+        };
         r.fill(0.0);
-        self.prepare(x, ws, rows.clone());
+        self.prepare(at, ws, rows.clone(), false);
+        self.add_terms(at, bdf, ws, r, sink, rows);
+    }
+
+    /// [`Discretisation::assemble`] on all threads of the pool: the cell and
+    /// corner quantities row by row, then the equations of windows of rows,
+    /// one window a thread, each into its own residual and part of `sink`.
+    /// Every row's terms are summed in the same order whatever the windows,
+    /// so the result is bit-identical to the single-thread assembly. The
+    /// flat column and grids under 256 cells (`PARALLEL_CELLS`) are assembled
+    /// on one thread.
+    pub fn assemble_parallel<S: WindowedSink>(
+        &self,
+        x: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        let windows = if self.flat_x || self.grid.cells() < PARALLEL_CELLS {
+            1
+        } else {
+            rayon::current_num_threads()
+        };
+        self.assemble_windows(x, bdf, ws, r, sink, windows);
+    }
+
+    /// [`Discretisation::assemble_parallel`] over `windows` windows of rows
+    /// (at most one per 4 rows, `WINDOW_ROWS`; one window is the
+    /// single-thread assembly).
+    pub fn assemble_windows<S: WindowedSink>(
+        &self,
+        x: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+        windows: usize,
+    ) {
+        let ny = self.grid.ny();
+        let windows = windows.min(ny / WINDOW_ROWS).max(1);
+        if windows == 1 {
+            return self.assemble(x, bdf, ws, r, sink);
+        }
+        let at = At {
+            x,
+            values_only: !S::JACOBIAN,
+        };
+        self.prepare(at, ws, 0..ny, true);
+        let l = self.layout;
+        let rows = balanced_windows(ny, windows, |j| sink.entries_before(l.idx(0, j, 0)));
+        let unknowns: Vec<Range<usize>> = rows
+            .iter()
+            .map(|w| l.idx(0, w.start, 0)..l.idx(0, w.end, 0))
+            .collect();
+        let mut buffers = std::mem::take(&mut ws.window_r);
+        buffers.resize_with(windows, Vec::new);
+        let mut items: Vec<(&mut Vec<f64>, Range<usize>)> = buffers.iter_mut().zip(rows).collect();
+        let (ws_now, n): (&Workspace, usize) = (ws, r.len());
+        sink.fill_windows(&unknowns, &mut items, |(buffer, rows), part| {
+            buffer.clear();
+            buffer.resize(n, 0.0);
+            self.add_terms(at, bdf, ws_now, buffer, part, rows.clone());
+        });
+        for (buffer, k) in buffers.iter().zip(unknowns) {
+            r[k.clone()].copy_from_slice(&buffer[k]);
+        }
+        ws.window_r = buffers;
+    }
+
+    /// [`Discretisation::freeze_and_assemble`] by
+    /// [`Discretisation::assemble_parallel`].
+    pub fn freeze_and_assemble_parallel<S: WindowedSink>(
+        &self,
+        x_ref: &[f64],
+        bdf: &Bdf,
+        ws: &mut Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        ws.recording = true;
+        self.assemble_parallel(x_ref, bdf, ws, r, sink);
+        ws.recording = false;
+    }
+
+    /// Adds the terms of the equations of rows `rows` to `r` and `sink`,
+    /// from the cell and corner quantities of `ws`.
+    fn add_terms<S: Sink>(
+        &self,
+        x: At<'_>,
+        bdf: &Bdf,
+        ws: &Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+        rows: Range<usize>,
+    ) {
         let (nx, ny) = (self.grid.nx(), self.grid.ny());
         let c = &self.closures;
         // Faces: momentum, and fluxes into the cells.
@@ -1065,7 +1286,6 @@ impl Discretisation {
                 }
             }
         }
-        self.values_only.set(false);
     }
 
     /// Number of unknowns.
@@ -1103,7 +1323,11 @@ mod tests {
                 x[l.idx(0, 1, PHI)] = lo;
                 x[l.idx(0, 2, PHI)] = hi;
                 x[face.slot] = u;
-                let (fs, _) = d.fluxes(&x, &face, 1.0);
+                let at = At {
+                    x: &x,
+                    values_only: false,
+                };
+                let (fs, _) = d.fluxes(at, &face, 1.0);
                 // fs > 0 carries grains up, out of the lower cell.
                 let out_of_lo = fs.v.max(0.0);
                 let out_of_hi = (-fs.v).max(0.0);

@@ -7,6 +7,9 @@
 //! allowed and summed when the Jacobian is scattered. `N` is the capacity; it
 //! is sized per quantity and overflowing it is a programming error.
 
+use rayon::prelude::*;
+use std::ops::Range;
+
 #[derive(Clone, Copy, Debug)]
 pub struct Lin<const N: usize> {
     /// The value.
@@ -146,6 +149,47 @@ impl Sink for NoJacobian {
     const JACOBIAN: bool = false;
     #[inline]
     fn add(&mut self, _row: usize, _col: u32, _value: f64) {}
+}
+
+/// A sink that several threads can fill at once, each with the rows of
+/// one window (disjoint, increasing ranges of unknowns).
+///
+/// Each window's part keeps only its own rows, so every entry receives its
+/// contributions from one thread, in the order a single sink would; merged,
+/// the parts hold bit-identical values whatever the windows.
+pub trait WindowedSink: Sink {
+    /// The sink of one window.
+    type Part<'a>: Sink + Send
+    where
+        Self: 'a;
+
+    /// Runs `fill(item, part)` for each window, in parallel, with `items[w]`
+    /// and the part of `windows[w]`, then merges the parts into `self`.
+    fn fill_windows<T, F>(&mut self, windows: &[Range<usize>], items: &mut [T], fill: F)
+    where
+        T: Send,
+        F: for<'p> Fn(&mut T, &mut Self::Part<'p>) + Sync;
+
+    /// The Jacobian's entries in the rows before `row`, if known: what the
+    /// windows are balanced by.
+    fn entries_before(&self, _row: usize) -> Option<usize> {
+        None
+    }
+}
+
+impl WindowedSink for NoJacobian {
+    type Part<'a> = NoJacobian;
+
+    fn fill_windows<T, F>(&mut self, windows: &[Range<usize>], items: &mut [T], fill: F)
+    where
+        T: Send,
+        F: for<'p> Fn(&mut T, &mut NoJacobian) + Sync,
+    {
+        assert_eq!(windows.len(), items.len(), "one item a window");
+        items
+            .par_iter_mut()
+            .for_each(|item| fill(item, &mut NoJacobian));
+    }
 }
 
 /// Adds `a x` to residual row `row` and its gradient to the Jacobian.

@@ -612,7 +612,7 @@ impl Stepper {
                         self.assemble_candidate(lambda);
                     } else {
                         let clock = Instant::now();
-                        self.disc.assemble(
+                        self.disc.assemble_parallel(
                             &self.cand,
                             &self.bdf,
                             &mut self.ws,
@@ -955,16 +955,7 @@ impl Stepper {
             }
             match self.attempt(h) {
                 Attempt::Accepted { error } => {
-                    self.check_finite()?;
-                    std::mem::swap(&mut self.prev2, &mut self.prev);
-                    std::mem::swap(&mut self.prev, &mut self.x);
-                    self.x.copy_from_slice(&self.trial);
-                    self.h_prev2 = self.h_prev;
-                    self.h_prev = h;
-                    self.t += h;
-                    self.history = (self.history + 1).min(3);
-                    self.stage_steps += 1;
-                    self.stats.steps += 1;
+                    self.accept(h)?;
                     let growth = if error > 0.0 {
                         (0.9 * error.powf(-1.0 / 3.0)).clamp(0.2, self.opts.max_ratio)
                     } else {
@@ -1021,6 +1012,21 @@ impl Stepper {
                 }
             }
         }
+    }
+
+    /// Takes the attempt's solution as the step of size `h`.
+    fn accept(&mut self, h: f64) -> Result<(), StepError> {
+        self.check_finite()?;
+        std::mem::swap(&mut self.prev2, &mut self.prev);
+        std::mem::swap(&mut self.prev, &mut self.x);
+        self.x.copy_from_slice(&self.trial);
+        self.h_prev2 = self.h_prev;
+        self.h_prev = h;
+        self.t += h;
+        self.history = (self.history + 1).min(3);
+        self.stage_steps += 1;
+        self.stats.steps += 1;
+        Ok(())
     }
 
     /// The state at time `t` in the last accepted step, [t_n - h, t_n], by
@@ -1213,7 +1219,9 @@ fn assemble_jacobian(
     match (solver, freeze) {
         (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
-        (LinearSolver::Sparse(s), false) => disc.assemble(x, bdf, ws, r, s.as_mut()),
-        (LinearSolver::Sparse(s), true) => disc.freeze_and_assemble(x, bdf, ws, r, s.as_mut()),
+        (LinearSolver::Sparse(s), false) => disc.assemble_parallel(x, bdf, ws, r, s.as_mut()),
+        (LinearSolver::Sparse(s), true) => {
+            disc.freeze_and_assemble_parallel(x, bdf, ws, r, s.as_mut())
+        }
     }
 }
