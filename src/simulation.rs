@@ -475,17 +475,25 @@ impl Simulation {
     /// `time.end` may be extended).
     ///
     /// Off the column, where the assembly is parallel, the run goes on a
-    /// thread of the rayon pool: each parallel pass then starts on this
-    /// thread at once, and only the other half waits for a woken thread.
+    /// thread of a pool of its own, as many threads as the global pool
+    /// (all cores, or `RAYON_NUM_THREADS`): each parallel pass then starts
+    /// on the run's thread at once, while the others are woken, and two
+    /// runs side by side (a sweep's) never run inside each other's waits.
     pub fn run_from(
         &self,
         observer: &mut dyn Observer,
         resume: Option<Checkpoint>,
     ) -> Result<Outcome, RunError> {
         if self.grid.is_column() {
-            self.run_here(observer, resume)
-        } else {
-            rayon::scope(|_| self.run_here(observer, resume))
+            return self.run_here(observer, resume);
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(rayon::current_num_threads())
+            .build();
+        match pool {
+            Ok(pool) => pool.install(|| self.run_here(observer, resume)),
+            // No threads to be had: the run assembles on this one.
+            Err(_) => self.run_here(observer, resume),
         }
     }
 

@@ -291,9 +291,10 @@ fn bits(r: &[f64], a: &SparseLu) -> Bits {
     (r.iter().map(|v| v.to_bits()).collect(), entries.collect())
 }
 
-/// One way to assemble at a state into a workspace, residual and matrix;
-/// `true` at the first assembly (the viscosities are frozen there).
-type Assembler<'a> = dyn Fn(&[f64], &mut Workspace, &mut [f64], &mut SparseLu, bool) + 'a;
+/// One way to assemble at a state into a workspace, residual and matrix
+/// (none: residual only); `true` at the first assembly (the viscosities
+/// are frozen there).
+type Assembler<'a> = dyn Fn(&[f64], &mut Workspace, &mut [f64], Option<&mut SparseLu>, bool) + 'a;
 
 /// The parallel assembly is the single-thread one bit for bit, whatever
 /// the number of windows of rows and of threads: the residual and the
@@ -311,29 +312,28 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
             .map(|(k, v)| v * (1.0 + 1e-3 * (k as f64).sin()))
             .collect();
     // First assembly at the state, the frozen viscosities recorded; a
-    // solve builds the pattern; the next assembly, at `later`, fills it.
+    // solve builds the pattern; the next assembly, at `later`, fills it;
+    // then a residual-only one at `later`.
     let assemble = |assemble: &Assembler| {
         let mut ws = Workspace::new(&d.grid);
         let mut a = SparseLu::new(n, Method::Direct);
         let mut r = vec![0.0; n];
-        assemble(&s.x, &mut ws, &mut r, &mut a, true);
+        assemble(&s.x, &mut ws, &mut r, Some(&mut a), true);
         let first = bits(&r, &a);
         let mut b: Vec<f64> = r.iter().map(|v| -v).collect();
         a.solve(&mut b).expect("solves");
         a.clear();
-        assemble(&later, &mut ws, &mut r, &mut a, false);
+        assemble(&later, &mut ws, &mut r, Some(&mut a), false);
         let second = bits(&r, &a);
         r.fill(0.0);
-        d.assemble_parallel(&later, &bdf, &mut ws, &mut r, &mut NoJacobian);
+        assemble(&later, &mut ws, &mut r, None, false);
         let values: Vec<u64> = r.iter().map(|v| v.to_bits()).collect();
         (first, second, values)
     };
-    let reference = assemble(&|x, ws, r, a, freeze| {
-        if freeze {
-            d.freeze_and_assemble(x, &bdf, ws, r, a);
-        } else {
-            d.assemble(x, &bdf, ws, r, a);
-        }
+    let reference = assemble(&|x, ws, r, a, freeze| match a {
+        Some(a) if freeze => d.freeze_and_assemble(x, &bdf, ws, r, a),
+        Some(a) => d.assemble(x, &bdf, ws, r, a),
+        None => d.assemble(x, &bdf, ws, r, &mut NoJacobian),
     });
     assert!(reference.1.1.len() > 10 * n, "a Jacobian was assembled");
     for windows in [2, 3, 5, 15] {
@@ -341,7 +341,10 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
             if freeze {
                 d.freeze_viscosity(x, ws);
             }
-            d.assemble_windows(x, &bdf, ws, r, a, windows);
+            match a {
+                Some(a) => d.assemble_windows(x, &bdf, ws, r, a, windows),
+                None => d.assemble_windows(x, &bdf, ws, r, &mut NoJacobian, windows),
+            }
         });
         assert!(got == reference, "{windows} windows");
     }
@@ -351,12 +354,10 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
             .build()
             .expect("a thread pool");
         let got = pool.install(|| {
-            assemble(&|x, ws, r, a, freeze| {
-                if freeze {
-                    d.freeze_and_assemble_parallel(x, &bdf, ws, r, a);
-                } else {
-                    d.assemble_parallel(x, &bdf, ws, r, a);
-                }
+            assemble(&|x, ws, r, a, freeze| match a {
+                Some(a) if freeze => d.freeze_and_assemble_parallel(x, &bdf, ws, r, a),
+                Some(a) => d.assemble_parallel(x, &bdf, ws, r, a),
+                None => d.assemble_parallel(x, &bdf, ws, r, &mut NoJacobian),
             })
         });
         assert!(got == reference, "{threads} threads");

@@ -163,6 +163,12 @@ impl WindowedSink for SparseLu {
         F: for<'p> Fn(&mut T, &mut SparsePart<'p>) + Sync,
     {
         assert_eq!(windows.len(), items.len(), "one item a window");
+        debug_assert!(
+            windows.first().is_some_and(|w| w.start == 0)
+                && windows.last().is_some_and(|w| w.end == self.n)
+                && windows.windows(2).all(|p| p[0].end == p[1].start),
+            "the windows cover the rows in order: {windows:?}"
+        );
         let nnz = self.row_idx.len();
         self.parts.resize_with(windows.len(), PartBuffer::default);
         let parts = &mut self.parts[..windows.len()];
@@ -223,8 +229,8 @@ const MERGE_CHUNK: usize = 1 << 14;
 
 impl SparseLu {
     pub fn new(n: usize, method: Method) -> SparseLu {
-        // Sequential factorisations: the runner already runs one case per
-        // core, and a fixed operation order keeps results bit-identical.
+        // Sequential factorisations: a fixed operation order keeps results
+        // bit-identical, and the assembly already uses the cores.
         faer::set_global_parallelism(faer::Par::Seq);
         SparseLu {
             n,

@@ -164,7 +164,9 @@ pub trait WindowedSink: Sink {
         Self: 'a;
 
     /// Runs `fill(item, part)` for each window, in parallel, with `items[w]`
-    /// and the part of `windows[w]`, then merges the parts into `self`.
+    /// and the part of `windows[w]`, then merges the parts into `self`
+    /// (cleared before: a merged entry is 0 + its window's sum). The
+    /// windows cover every row, in order.
     fn fill_windows<T, F>(&mut self, windows: &[Range<usize>], items: &mut [T], fill: F)
     where
         T: Send,

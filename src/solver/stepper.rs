@@ -1157,7 +1157,7 @@ impl Stepper {
 enum Assembly<'a> {
     /// At the step's predictor, the reference state: the ghost viscosities
     /// are frozen there in the same pass
-    /// ([`Discretisation::freeze_and_assemble`]).
+    /// ([`Discretisation::freeze_and_assemble`], or its parallel twin).
     Predictor,
     /// At a Newton candidate `trial` + λ δ, where `r_trial` is the residual
     /// at `trial`; `scratch` holds the kept rows' residual where it must be
