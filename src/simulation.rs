@@ -318,6 +318,7 @@ impl Simulation {
     fn stepper(&self, disc: Discretisation, opts: Numerics, t: f64, x: Vec<f64>) -> Stepper {
         let mut s = Stepper::new(disc, opts, t, x);
         s.trace = self.trace.clone();
+        s.set_interrupt(self.interrupt.clone());
         s
     }
 
@@ -368,9 +369,12 @@ impl Simulation {
                 // state is the bed at the tilt, not an output).
                 if let Err(error) = stepper.step(t_end - stepper.t) {
                     observer.checkpoint(&self.settling_checkpoint(&stepper))?;
-                    let stop = Stop::Failed {
-                        stage: Stage::Settling,
-                        error,
+                    let stop = match error {
+                        StepError::Interrupted { .. } => Stop::Interrupted { t: 0.0 },
+                        error => Stop::Failed {
+                            stage: Stage::Settling,
+                            error,
+                        },
                     };
                     return Ok(Err(self.stopped_while_settling(stop, &stepper)));
                 }
@@ -596,9 +600,12 @@ impl Simulation {
                 break;
             }
             if let Err(error) = stepper.step(f64::INFINITY) {
-                stopped = Some(Stop::Failed {
-                    stage: Stage::Avalanche,
-                    error,
+                stopped = Some(match error {
+                    StepError::Interrupted { t } => Stop::Interrupted { t },
+                    error => Stop::Failed {
+                        stage: Stage::Avalanche,
+                        error,
+                    },
                 });
                 break;
             }

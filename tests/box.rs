@@ -15,7 +15,9 @@ use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
 use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS};
 use dilatant::solver::lin::NoJacobian;
-use dilatant::solver::stepper::Stepper;
+use dilatant::solver::stepper::{StepError, Stepper, StepperState};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A case with `sets`, and its column's state at the tilt (static bed).
 fn tilt_state(sets: &[&str]) -> (Simulation, Vec<f64>) {
@@ -362,6 +364,80 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
         });
         assert!(got == reference, "{threads} threads");
     }
+}
+
+/// An interrupt abandons the step under way and leaves the stepper as it
+/// was before it (state, counters, rescue level): stepping on once the flag
+/// is lowered gives the uninterrupted run bit for bit. Also with the flag
+/// raised by another thread while steps run.
+#[test]
+fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
+    let (sim, grid, x) = loose_box(6, 2.0);
+    let opts = sim.case.solver.clone();
+    let stepper = || {
+        Stepper::new(
+            tilted(&sim, grid.clone(), &opts),
+            opts.clone(),
+            0.0,
+            x.clone(),
+        )
+    };
+    let mut whole = stepper();
+    for _ in 0..12 {
+        whole.step(f64::INFINITY).expect("steps");
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let mut split = stepper();
+    split.set_interrupt(flag.clone());
+    for n in 0..12 {
+        if n == 6 {
+            flag.store(true, Ordering::Relaxed);
+            let before = split.state();
+            match split.step(f64::INFINITY) {
+                Err(StepError::Interrupted { t }) => assert_eq!(t, before.t),
+                other => panic!("not interrupted: {other:?}"),
+            }
+            assert!(
+                split.state() == before,
+                "the interrupted step changed the stepper"
+            );
+            flag.store(false, Ordering::Relaxed);
+        }
+        split.step(f64::INFINITY).expect("steps");
+    }
+    // The same but for the wall times.
+    let counted = |s: StepperState| StepperState {
+        stats: s.stats.counters(),
+        ..s
+    };
+    assert!(
+        counted(split.state()) == counted(whole.state()),
+        "the run parted after the interrupt"
+    );
+    // Raised from another thread, mid-step or between steps.
+    let flag = Arc::new(AtomicBool::new(false));
+    let mut raced = stepper();
+    raced.set_interrupt(flag.clone());
+    let raiser = {
+        let flag = flag.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(30));
+            flag.store(true, Ordering::Relaxed);
+        })
+    };
+    let before = loop {
+        let before = raced.state();
+        match raced.step(f64::INFINITY) {
+            Ok(_) => continue,
+            Err(StepError::Interrupted { .. }) => break before,
+            Err(e) => panic!("{e}"),
+        }
+    };
+    raiser.join().expect("the raiser");
+    assert!(
+        raced.state() == before,
+        "the interrupted step changed the stepper"
+    );
 }
 
 /// The Krylov path (GMRES, preconditioned by the sweep over the x-columns)

@@ -16,6 +16,8 @@ use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
 use crate::numerics::{Linear, Numerics};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Developer diagnostics printed to stderr while stepping (they change
@@ -184,6 +186,10 @@ pub enum StepError {
     },
     #[error("linear solver failed at t = {t} s: {source}")]
     Linear { t: f64, source: LinearError },
+    /// The interrupt flag ([`Stepper::set_interrupt`]) was raised during
+    /// the step: the stepper is as it was before it, at `t`.
+    #[error("interrupted at t = {t} s")]
+    Interrupted { t: f64 },
 }
 
 enum Attempt {
@@ -215,6 +221,8 @@ pub struct StepperState {
 /// Integrates one stage of the model in time.
 pub struct Stepper {
     pub disc: Discretisation,
+    /// Raised to abandon the step under way ([`Stepper::set_interrupt`]).
+    interrupt: Option<Arc<AtomicBool>>,
     pub opts: Numerics,
     /// Developer diagnostics (stderr).
     pub trace: Trace,
@@ -293,6 +301,7 @@ impl Stepper {
             .collect();
         let dt = opts.dt_initial;
         Stepper {
+            interrupt: None,
             ws: Workspace::new(&disc.grid),
             solver,
             t,
@@ -498,6 +507,9 @@ impl Stepper {
         // The window of the last update, if it was damped.
         let mut last_window: Option<std::ops::Range<usize>> = None;
         for it in 0..self.opts.newton_max_iter {
+            if self.interrupted() {
+                return Err("interrupted".into());
+            }
             self.stats.newton_iterations += 1;
             for (d, r) in self.delta.iter_mut().zip(&self.r) {
                 *d = -r;
@@ -928,9 +940,22 @@ impl Stepper {
     /// `solver.rescue_hold_steps` accepted steps. The lag is a first-order
     /// splitting of a stress bounded by μ P ≤ 10 Pa in the few cells
     /// concerned; the local error estimate still controls the step.
+    ///
+    /// An interrupt raised during the step abandons it at the next Newton
+    /// iteration, restores the counters and the rescue level it changed,
+    /// and returns [`StepError::Interrupted`]: the stepper is as before the
+    /// step, so a checkpoint of it continues as the uninterrupted run.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let before = self.solver.sparse_stats().unwrap_or_default();
+        let kept = (self.stats, self.rescue_level, self.rescue_age);
         let taken = self.step_inner(h_limit);
+        if let Err(StepError::Interrupted { .. }) = taken {
+            let (stats, level, age) = kept;
+            self.stats = stats;
+            self.set_rescue(level);
+            self.rescue_age = age;
+            return taken;
+        }
         if let Some(after) = self.solver.sparse_stats() {
             self.stats.factorisations += after.factorisations - before.factorisations;
             self.stats.krylov_iterations += after.krylov_iterations - before.krylov_iterations;
@@ -938,6 +963,18 @@ impl Stepper {
             self.stats.factorisation_ns += after.factorisation_ns - before.factorisation_ns;
         }
         taken
+    }
+
+    /// The flag that abandons a step under way when raised (checked at
+    /// every Newton iteration).
+    pub fn set_interrupt(&mut self, flag: Arc<AtomicBool>) {
+        self.interrupt = Some(flag);
+    }
+
+    fn interrupted(&self) -> bool {
+        self.interrupt
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::Relaxed))
     }
 
     fn step_inner(&mut self, h_limit: f64) -> Result<f64, StepError> {
@@ -953,7 +990,11 @@ impl Stepper {
                     reason: last_reason,
                 });
             }
-            match self.attempt(h) {
+            let outcome = self.attempt(h);
+            if self.interrupted() {
+                return Err(StepError::Interrupted { t: self.t });
+            }
+            match outcome {
                 Attempt::Accepted { error } => {
                     self.accept(h)?;
                     let growth = if error > 0.0 {
