@@ -333,7 +333,10 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
         (first, second, values)
     };
     let reference = assemble(&|x, ws, r, a, freeze| match a {
-        Some(a) if freeze => d.freeze_and_assemble(x, &bdf, ws, r, a),
+        Some(a) if freeze => {
+            ws.freeze_next();
+            d.assemble(x, &bdf, ws, r, a)
+        }
         Some(a) => d.assemble(x, &bdf, ws, r, a),
         None => d.assemble(x, &bdf, ws, r, &mut NoJacobian),
     });
@@ -357,7 +360,10 @@ fn a_parallel_assembly_is_the_single_thread_one_bit_for_bit() {
             .expect("a thread pool");
         let got = pool.install(|| {
             assemble(&|x, ws, r, a, freeze| match a {
-                Some(a) if freeze => d.freeze_and_assemble_parallel(x, &bdf, ws, r, a),
+                Some(a) if freeze => {
+                    ws.freeze_next();
+                    d.assemble_parallel(x, &bdf, ws, r, a)
+                }
                 Some(a) => d.assemble_parallel(x, &bdf, ws, r, a),
                 None => d.assemble_parallel(x, &bdf, ws, r, &mut NoJacobian),
             })

@@ -204,13 +204,21 @@ pub struct Workspace {
     /// [`Discretisation::freeze_viscosity`]); `None` where ν^s is implicit.
     frozen_cells: Vec<Option<f64>>,
     frozen_corners: Vec<Option<f64>>,
-    /// Whether `prepare` should record the frozen viscosities.
+    /// Whether the next `prepare` records the frozen viscosities (it
+    /// lowers the flag).
     recording: bool,
     /// The residual of each window of a parallel assembly.
     window_r: Vec<Vec<f64>>,
 }
 
 impl Workspace {
+    /// The next assembly records the frozen viscosities at its state, as
+    /// [`Discretisation::freeze_viscosity`] there would, in the same pass
+    /// (one `prepare` instead of two); the assemblies after it use them.
+    pub fn freeze_next(&mut self) {
+        self.recording = true;
+    }
+
     pub fn new(grid: &Grid) -> Workspace {
         let cell = CellQ {
             p: Lin::cst(0.0),
@@ -441,26 +449,8 @@ impl Discretisation {
             x: x_ref,
             values_only: false,
         };
-        ws.recording = true;
+        ws.freeze_next();
         self.prepare(at, ws, 0..self.grid.ny(), false);
-        ws.recording = false;
-    }
-
-    /// [`Discretisation::assemble`] at the reference state `x_ref`, recording
-    /// the frozen viscosities there in the same pass, as
-    /// [`Discretisation::freeze_viscosity`] followed by `assemble` would
-    /// (one `prepare` instead of two).
-    pub fn freeze_and_assemble<S: Sink>(
-        &self,
-        x_ref: &[f64],
-        bdf: &Bdf,
-        ws: &mut Workspace,
-        r: &mut [f64],
-        sink: &mut S,
-    ) {
-        ws.recording = true;
-        self.assemble(x_ref, bdf, ws, r, sink);
-        ws.recording = false;
     }
 
     /// The particle pressure P and the solid strain-rate norm ‖D^s‖ at the
@@ -545,15 +535,14 @@ impl Discretisation {
         let around = |h: usize, extra: usize| {
             rows.start.saturating_sub(h)..(rows.end + h + extra).min(ny + extra)
         };
+        let recording = std::mem::take(&mut ws.recording);
         let Workspace {
             cells,
             corners,
             frozen_cells,
             frozen_corners,
-            recording,
             ..
         } = ws;
-        let recording = *recording;
         let (cell_rows, corner_rows) = (around(HALO, 0), around(HALO, 1));
         let in_cells = cell_rows.start * nx..cell_rows.end * nx;
         let in_corners = corner_rows.start * cx..corner_rows.end * cx;
@@ -1164,21 +1153,6 @@ impl Discretisation {
             r[k.clone()].copy_from_slice(&buffer[k]);
         }
         ws.window_r = buffers;
-    }
-
-    /// [`Discretisation::freeze_and_assemble`] by
-    /// [`Discretisation::assemble_parallel`].
-    pub fn freeze_and_assemble_parallel<S: WindowedSink>(
-        &self,
-        x_ref: &[f64],
-        bdf: &Bdf,
-        ws: &mut Workspace,
-        r: &mut [f64],
-        sink: &mut S,
-    ) {
-        ws.recording = true;
-        self.assemble_parallel(x_ref, bdf, ws, r, sink);
-        ws.recording = false;
     }
 
     /// Adds the terms of the equations of rows `rows` to `r` and `sink`,

@@ -1198,7 +1198,7 @@ impl Stepper {
 enum Assembly<'a> {
     /// At the step's predictor, the reference state: the ghost viscosities
     /// are frozen there in the same pass
-    /// ([`Discretisation::freeze_and_assemble`], or its parallel twin).
+    /// ([`Workspace::freeze_next`]).
     Predictor,
     /// At a Newton candidate `trial` + λ δ, where `r_trial` is the residual
     /// at `trial`; `scratch` holds the kept rows' residual where it must be
@@ -1257,12 +1257,11 @@ fn assemble_jacobian(
             false
         }
     };
-    match (solver, freeze) {
-        (LinearSolver::Column(b), false) => disc.assemble(x, bdf, ws, r, b.as_mut()),
-        (LinearSolver::Column(b), true) => disc.freeze_and_assemble(x, bdf, ws, r, b.as_mut()),
-        (LinearSolver::Sparse(s), false) => disc.assemble_parallel(x, bdf, ws, r, s.as_mut()),
-        (LinearSolver::Sparse(s), true) => {
-            disc.freeze_and_assemble_parallel(x, bdf, ws, r, s.as_mut())
-        }
+    if freeze {
+        ws.freeze_next();
+    }
+    match solver {
+        LinearSolver::Column(b) => disc.assemble(x, bdf, ws, r, b.as_mut()),
+        LinearSolver::Sparse(s) => disc.assemble_parallel(x, bdf, ws, r, s.as_mut()),
     }
 }
