@@ -112,24 +112,31 @@ impl std::ops::Index<usize> for At<'_> {
     }
 }
 
-/// Runs `f(row, a_row, b_row)` over the consecutive rows of `len` items of
-/// `a` and `b`, on several threads if `par`. Each row is computed by the
-/// same code either way, so the results do not depend on `par`.
-fn by_rows<A: Send, B: Send>(
+/// Runs `f((k, row), a_k, b_k)` on every item of the consecutive rows of
+/// `len` items of `a` and `b` (k the item's place in its row, rows numbered
+/// from `first`), the rows shared among several threads if `par`. Each item
+/// is computed by the same code either way, so the results do not depend
+/// on `par`.
+fn for_each_item<A: Send, B: Send>(
     a: &mut [A],
     b: &mut [B],
-    len: usize,
+    (len, first): (usize, usize),
     par: bool,
-    f: impl Fn(usize, &mut [A], &mut [B]) + Sync,
+    f: impl Fn((usize, usize), &mut A, &mut B) + Sync,
 ) {
+    let row = |r: usize, a: &mut [A], b: &mut [B]| {
+        for (k, (a, b)) in a.iter_mut().zip(b).enumerate() {
+            f((k, first + r), a, b);
+        }
+    };
     if par {
         a.par_chunks_mut(len)
             .zip(b.par_chunks_mut(len))
             .enumerate()
-            .for_each(|(row, (a, b))| f(row, a, b));
+            .for_each(|(r, (a, b))| row(r, a, b));
     } else {
-        for (row, (a, b)) in a.chunks_mut(len).zip(b.chunks_mut(len)).enumerate() {
-            f(row, a, b);
+        for (r, (a, b)) in a.chunks_mut(len).zip(b.chunks_mut(len)).enumerate() {
+            row(r, a, b);
         }
     }
 }
@@ -546,46 +553,32 @@ impl Discretisation {
         let (cell_rows, corner_rows) = (around(HALO, 0), around(HALO, 1));
         let in_cells = cell_rows.start * nx..cell_rows.end * nx;
         let in_corners = corner_rows.start * cx..corner_rows.end * cx;
+        let (cell_rows, corner_rows) = ((nx, cell_rows.start), (cx, corner_rows.start));
         // Particle pressure and normal strain rates.
-        by_rows(
+        for_each_item(
             &mut cells[in_cells.clone()],
             &mut frozen_cells[in_cells.clone()],
-            nx,
+            cell_rows,
             par,
-            |row, qs, _| {
-                let j = cell_rows.start + row;
-                for (i, q) in qs.iter_mut().enumerate() {
-                    self.cell_rates(x, q, i, j);
-                }
-            },
+            |(i, j), q, _| self.cell_rates(x, q, i, j),
         );
         // Corners: shear rates and viscosities.
         let cells_now: &[CellQ] = cells;
-        by_rows(
+        for_each_item(
             &mut corners[in_corners.clone()],
             &mut frozen_corners[in_corners],
-            cx,
+            corner_rows,
             par,
-            |row, qs, frozen| {
-                let g = corner_rows.start + row;
-                for (f, (q, frozen)) in qs.iter_mut().zip(frozen).enumerate() {
-                    self.corner(x, cells_now, f, g, q, frozen, recording);
-                }
-            },
+            |(f, g), q, frozen| self.corner(x, cells_now, f, g, q, frozen, recording),
         );
         // Cells: strain-rate norm, viscosities and deviatoric rates.
         let corners_now: &[CornerQ] = corners;
-        by_rows(
+        for_each_item(
             &mut cells[in_cells.clone()],
             &mut frozen_cells[in_cells],
-            nx,
+            cell_rows,
             par,
-            |row, qs, frozen| {
-                let j = cell_rows.start + row;
-                for (i, (q, frozen)) in qs.iter_mut().zip(frozen).enumerate() {
-                    self.cell_stress(x, corners_now, q, frozen, recording, (i, j));
-                }
-            },
+            |c, q, frozen| self.cell_stress(x, corners_now, q, frozen, recording, c),
         );
     }
 
