@@ -102,9 +102,13 @@ pub struct SparseLu {
     columns: Vec<BlockBanded<NV>>,
     /// Scratch of one column (two vectors).
     column_work: (Vec<f64>, Vec<f64>),
+    /// The right-hand sides of the forward sweep's columns, less their
+    /// couplings to earlier columns, kept for the backward sweep.
+    sweep_rhs: Vec<f64>,
     /// The entries of [`Method::Columns`] between x-columns, by the
-    /// x-column of their row: (row within the column, column, value).
-    couplings: Vec<Vec<(u32, u32, f64)>>,
+    /// x-column of their row: (row within the column, column, value); those
+    /// to an x-column before the row's, then those to one after it.
+    couplings: Vec<[Vec<(u32, u32, f64)>; 2]>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     scaled: Vec<f64>,
@@ -112,6 +116,8 @@ pub struct SparseLu {
     parts: Vec<PartBuffer>,
     /// Entries of the pattern in the rows before each row (n + 1 of them).
     entries_before: Vec<usize>,
+    /// The positions of a sequential assembly's additions.
+    trail: Trail,
     pub stats: SparseStats,
 }
 
@@ -121,6 +127,49 @@ pub struct SparseLu {
 struct PartBuffer {
     values: Vec<f64>,
     extra: Vec<(usize, usize, f64)>,
+    trail: Trail,
+}
+
+/// Where in the pattern the additions of the last assembly went, in the
+/// order they came. An assembly adds its terms in the same order as the one
+/// before it (unless a switch of the discretisation changed which terms it
+/// has), so each addition first tries its predecessor's position and only
+/// searches the column when that is not its entry.
+#[derive(Default)]
+struct Trail {
+    positions: Vec<u32>,
+    next: usize,
+}
+
+impl Trail {
+    /// The position of entry (`row`, `col`) in the pattern, if there.
+    #[inline]
+    fn locate(
+        &mut self,
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        row: usize,
+        col: usize,
+    ) -> Option<usize> {
+        let n = self.next;
+        self.next += 1;
+        let (a, b) = (col_ptr[col], col_ptr[col + 1]);
+        if let Some(&k) = self.positions.get(n) {
+            let k = k as usize;
+            if (a..b).contains(&k) && row_idx[k] == row {
+                return Some(k);
+            }
+        }
+        let found = row_idx[a..b].binary_search(&row).ok().map(|k| a + k);
+        // u32::MAX (never a position in range) for an entry outside the
+        // pattern or beyond u32.
+        let kept = found.map_or(u32::MAX, |k| u32::try_from(k).unwrap_or(u32::MAX));
+        match self.positions.get_mut(n) {
+            Some(p) => *p = kept,
+            None => self.positions.push(kept),
+        }
+        found
+    }
 }
 
 /// The sink of one window of rows ([`WindowedSink`]): entries of other rows
@@ -131,6 +180,7 @@ pub struct SparsePart<'a> {
     rows: Range<usize>,
     values: &'a mut [f64],
     extra: &'a mut Vec<(usize, usize, f64)>,
+    trail: &'a mut Trail,
 }
 
 impl Sink for SparsePart<'_> {
@@ -140,10 +190,9 @@ impl Sink for SparsePart<'_> {
             return;
         }
         let c = col as usize;
-        let (a, b) = (self.col_ptr[c], self.col_ptr[c + 1]);
-        match self.row_idx[a..b].binary_search(&row) {
-            Ok(k) => self.values[a + k] += value,
-            Err(_) => self.extra.push((c, row, value)),
+        match self.trail.locate(self.col_ptr, self.row_idx, row, c) {
+            Some(k) => self.values[k] += value,
+            None => self.extra.push((c, row, value)),
         }
     }
 }
@@ -182,12 +231,14 @@ impl WindowedSink for SparseLu {
                     buffer.values = vec![0.0; nnz];
                 }
                 buffer.extra.clear();
+                buffer.trail.next = 0;
                 let mut part = SparsePart {
                     col_ptr,
                     row_idx,
                     rows: rows.clone(),
                     values: &mut buffer.values,
                     extra: &mut buffer.extra,
+                    trail: &mut buffer.trail,
                 };
                 fill(item, &mut part);
             });
@@ -252,8 +303,12 @@ impl SparseLu {
                 Method::Columns { ny, .. } => (vec![0.0; ny * NV], vec![0.0; ny * NV]),
                 _ => (Vec::new(), Vec::new()),
             },
+            sweep_rhs: match method {
+                Method::Columns { .. } => vec![0.0; n],
+                _ => Vec::new(),
+            },
             couplings: match method {
-                Method::Columns { nx, .. } => vec![Vec::new(); nx],
+                Method::Columns { nx, .. } => vec![[Vec::new(), Vec::new()]; nx],
                 _ => Vec::new(),
             },
             method,
@@ -262,6 +317,7 @@ impl SparseLu {
             scaled: Vec::new(),
             parts: Vec::new(),
             entries_before: vec![0; n + 1],
+            trail: Trail::default(),
             stats: SparseStats::default(),
         }
     }
@@ -280,6 +336,7 @@ impl SparseLu {
     pub fn clear(&mut self) {
         self.values.fill(0.0);
         self.extra.clear();
+        self.trail.next = 0;
     }
 
     /// Drops the kept factors: the next solve factors afresh.
@@ -423,8 +480,9 @@ impl SparseLu {
         for b in &mut self.columns {
             b.clear();
         }
-        for c in &mut self.couplings {
-            c.clear();
+        for [before, after] in &mut self.couplings {
+            before.clear();
+            after.clear();
         }
         let local = |k: usize| {
             let (block, var) = (k / NV, k % NV);
@@ -437,7 +495,8 @@ impl SparseLu {
                 if ir == ic {
                     self.columns[ic].add(lr, lc as u32, self.values[k]);
                 } else {
-                    self.couplings[ir].push((lr as u32, c as u32, self.values[k]));
+                    let side = usize::from(ic > ir);
+                    self.couplings[ir][side].push((lr as u32, c as u32, self.values[k]));
                 }
             }
         }
@@ -451,26 +510,45 @@ impl SparseLu {
     /// A x = v (unscaled), from x = 0: each column solved exactly by its
     /// banded factors, with its neighbours' latest values, forward along x
     /// and back.
+    ///
+    /// Forward, the columns after column i are still zero, so only the
+    /// couplings to earlier ones count; back, those earlier columns still
+    /// hold the values the forward sweep gave column i, so column i's
+    /// right-hand side less them is kept from the forward sweep and only the
+    /// couplings to later columns are subtracted: each coupling is
+    /// multiplied once a sweep.
     fn column_sweeps(&mut self, v: &[f64], x: &mut [f64]) {
         let Method::Columns { nx, ny, .. } = self.method else {
             unreachable!("column blocks of another method")
         };
         x.fill(0.0);
         let (seg, work) = &mut self.column_work;
-        // The last column of the forward sweep is not solved again.
-        for i in (0..nx).chain((0..nx.saturating_sub(1)).rev()) {
-            for j in 0..ny {
-                let k = (j * nx + i) * NV;
-                seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
-            }
-            for &(lr, c, a) in &self.couplings[i] {
-                seg[lr as usize] -= a * x[c as usize];
-            }
+        let m = ny * NV;
+        let solve = |i: usize, seg: &mut [f64], work: &mut [f64], x: &mut [f64]| {
             self.columns[i].apply(seg, work);
             for j in 0..ny {
                 let k = (j * nx + i) * NV;
                 x[k..k + NV].copy_from_slice(&seg[j * NV..(j + 1) * NV]);
             }
+        };
+        for i in 0..nx {
+            for j in 0..ny {
+                let k = (j * nx + i) * NV;
+                seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
+            }
+            for &(lr, c, a) in &self.couplings[i][0] {
+                seg[lr as usize] -= a * x[c as usize];
+            }
+            self.sweep_rhs[i * m..(i + 1) * m].copy_from_slice(seg);
+            solve(i, seg, work, x);
+        }
+        // The last column of the forward sweep is not solved again.
+        for i in (0..nx.saturating_sub(1)).rev() {
+            seg.copy_from_slice(&self.sweep_rhs[i * m..(i + 1) * m]);
+            for &(lr, c, a) in &self.couplings[i][1] {
+                seg[lr as usize] -= a * x[c as usize];
+            }
+            solve(i, seg, work, x);
         }
     }
 
@@ -658,10 +736,9 @@ impl Sink for SparseLu {
     #[inline]
     fn add(&mut self, row: usize, col: u32, value: f64) {
         let c = col as usize;
-        let (a, b) = (self.col_ptr[c], self.col_ptr[c + 1]);
-        match self.row_idx[a..b].binary_search(&row) {
-            Ok(k) => self.values[a + k] += value,
-            Err(_) => self.extra.push((c, row, value)),
+        match self.trail.locate(&self.col_ptr, &self.row_idx, row, c) {
+            Some(k) => self.values[k] += value,
+            None => self.extra.push((c, row, value)),
         }
     }
 }
@@ -740,6 +817,36 @@ mod tests {
         a.solve(&mut b).unwrap();
         assert_eq!(b, [1.0, 1.0, 1.0]);
         assert_eq!(a.stats.analyses, 2);
+    }
+
+    /// Additions in another order than the last assembly's (a discretisation
+    /// switch inserting or dropping terms) still land on their own entries.
+    #[test]
+    fn additions_out_of_the_last_order_find_their_entries() {
+        let terms: Vec<(usize, u32, f64)> = (0..40)
+            .map(|k| ((k * 7) % 10, ((k * 3) % 10) as u32, 1.0 + k as f64))
+            .collect();
+        let assembled = |order: &[(usize, u32, f64)], a: &mut SparseLu| {
+            fill(a, order);
+            a.entries()
+        };
+        let mut a = SparseLu::new(10, Method::Direct);
+        let fresh = assembled(&terms, &mut a);
+        a.merge_extra();
+        // Shifted by one term, reversed, one term dropped and put back.
+        let mut shifted = terms.clone();
+        shifted.rotate_left(1);
+        let mut reversed = terms.clone();
+        reversed.reverse();
+        for order in [&terms, &shifted, &reversed, &terms] {
+            let mut sorted = assembled(order, &mut a);
+            sorted.iter_mut().for_each(|e| e.2 = (e.2 * 1e6).round());
+            let mut want = fresh.clone();
+            want.iter_mut().for_each(|e| e.2 = (e.2 * 1e6).round());
+            assert_eq!(sorted, want);
+            assert!(a.extra.is_empty(), "all within the pattern");
+        }
+        assert_eq!(assembled(&terms[1..], &mut a).len(), fresh.len());
     }
 
     /// A 2-D Laplacian-like operator with a varying coefficient.
