@@ -18,7 +18,7 @@ use std::path::Path;
 
 use crate::closures::{Closures, ContactPressure, Dilatancy, Form, Material, Rheology, StrainRate};
 use crate::fmt::number;
-use crate::mesh::Grid;
+use crate::mesh::{Axis, Grid};
 use crate::numerics::{Check, Numerics, integer, real};
 
 /// A case error: what is wrong, with which key, where.
@@ -297,6 +297,11 @@ pub struct MeshCase {
     pub x_boundary: XBoundary,
     /// Ratio of the middle x-cell to the end ones (fine near both ends).
     pub grading_x: f64,
+    /// Height of a layer of equal cells on the floor \[m\] (0: none, the y
+    /// axis graded by `grading`); the cells above it grow geometrically.
+    pub fine_height: f64,
+    /// Cells in that layer.
+    pub fine_cells: usize,
 }
 
 impl Default for MeshCase {
@@ -309,6 +314,8 @@ impl Default for MeshCase {
             length: COLUMN_WIDTH,
             x_boundary: XBoundary::Periodic,
             grading_x: 1.0,
+            fine_height: 0.0,
+            fine_cells: 0,
         }
     }
 }
@@ -317,6 +324,29 @@ impl MeshCase {
     /// Whether the grid is the 1-D column (one periodic x-cell).
     pub fn is_column(&self) -> bool {
         self.cells_x == 1 && self.x_boundary == XBoundary::Periodic
+    }
+
+    /// The y axis: graded by `grading`, or the fine layer of `fine_cells`
+    /// over `fine_height` with cells growing above it ([`Axis::fine_layer`];
+    /// `None` when those cannot grow: a case that fails validation).
+    pub fn y_axis(&self) -> Option<Axis> {
+        if self.fine_height > 0.0 {
+            Axis::fine_layer(self.cells_y, self.height, self.fine_cells, self.fine_height)
+        } else {
+            Some(Axis::graded(self.cells_y, self.height, self.grading, false))
+        }
+    }
+
+    /// The growth per cell above the fine layer, if there is one.
+    pub fn fine_layer_stretch(&self) -> Option<f64> {
+        (self.fine_height > 0.0).then(|| {
+            Axis::stretch(
+                self.cells_y - self.fine_cells,
+                self.height - self.fine_height,
+                self.fine_height / self.fine_cells as f64,
+            )
+            .unwrap_or(f64::INFINITY)
+        })
     }
 }
 
@@ -540,8 +570,9 @@ impl Case {
     /// columns over `mesh.length`.
     pub fn grid(&self) -> Grid {
         let m = &self.mesh;
+        let y = m.y_axis().expect("a validated case has a y axis");
         if m.is_column() {
-            return Grid::column(m.cells_y, m.height, m.grading, m.length);
+            return Grid::column_on(y, m.length);
         }
         Grid {
             x: crate::mesh::Axis::graded_both_ends(
@@ -550,7 +581,7 @@ impl Case {
                 m.grading_x,
                 m.x_boundary == XBoundary::Periodic,
             ),
-            y: crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false),
+            y,
         }
     }
 
@@ -789,9 +820,70 @@ impl Case {
                 &["mesh.cells_y"],
             );
         }
-        let geometry_ok = integer("", m.cells_y, 1, 100_000).is_ok()
+        let mut geometry_ok = integer("", m.cells_y, 1, 100_000).is_ok()
             && real("", m.height, 1e-4, 10.0).is_ok()
             && open_range("", m.grading, 0.01, 100.0).is_ok();
+        if m.fine_height != 0.0 || m.fine_cells != 0 {
+            let fine_ok = geometry_ok && {
+                let height = real("mesh.fine_height", m.fine_height, 1e-5, 0.9 * m.height)
+                    .map_err(|(k, e)| (k, format!("{e} (a fraction of mesh.height)")));
+                let cells = integer("mesh.fine_cells", m.fine_cells, 1, m.cells_y - 1);
+                let grading = if m.grading == 1.0 {
+                    Ok(())
+                } else {
+                    Err((
+                        "mesh.grading".into(),
+                        format!(
+                            "{} with mesh.fine_height set: the fine layer and the cells above it \
+                             replace the grading; leave mesh.grading at 1",
+                            number(m.grading)
+                        ),
+                    ))
+                };
+                let ok = height.is_ok() && cells.is_ok() && grading.is_ok();
+                check(height, &["mesh.height"]);
+                check(cells, &["mesh.cells_y"]);
+                check(grading, &["mesh.fine_height"]);
+                ok
+            };
+            let mut stretch_ok = fine_ok;
+            if fine_ok {
+                let q = m.fine_layer_stretch().expect("a fine layer");
+                if q > MAX_STRETCH {
+                    stretch_ok = false;
+                    // The cells above the layer that grow by at least 1 and at
+                    // most MAX_STRETCH a cell.
+                    let (dy, span) = (
+                        m.fine_height / m.fine_cells as f64,
+                        m.height - m.fine_height,
+                    );
+                    let most = (span / dy).floor() as usize;
+                    let fewest = (1..=most)
+                        .find(|&k| Axis::stretch(k, span, dy).is_some_and(|q| q <= MAX_STRETCH))
+                        .unwrap_or(most);
+                    let growth = if q.is_finite() {
+                        format!("grow by {q:.3} a cell")
+                    } else {
+                        "cannot grow: they would be finer than the layer's".into()
+                    };
+                    check(
+                        Err((
+                            "mesh.cells_y".into(),
+                            format!(
+                                "{}: its {} cells above the fine layer {growth}; valid: {} to {} \
+                                 (cells above it growing by 1 to {MAX_STRETCH} a cell)",
+                                m.cells_y,
+                                m.cells_y - m.fine_cells,
+                                m.fine_cells + fewest,
+                                m.fine_cells + most
+                            ),
+                        )),
+                        &["mesh.fine_cells", "mesh.fine_height", "mesh.height"],
+                    );
+                }
+            }
+            geometry_ok = stretch_ok;
+        }
         // The bed is ~M/0.6 thick; the suspension of the settling stage ~M/0.55.
         check(
             open_range("bed.grain_volume", b.grain_volume, 0.0, 1.0),
@@ -828,7 +920,9 @@ impl Case {
         let bed = b.grain_volume / 0.6;
         if geometry_ok && volume_ok {
             // The cells inside the bed, the partly covered one by its fraction.
-            let cells: f64 = crate::mesh::Axis::graded(m.cells_y, m.height, m.grading, false)
+            let cells: f64 = m
+                .y_axis()
+                .expect("geometry checked")
                 .faces()
                 .windows(2)
                 .map(|w| ((bed - w[0]) / (w[1] - w[0])).clamp(0.0, 1.0))
@@ -960,6 +1054,10 @@ struct Problem {
     message: String,
     depends: Vec<String>,
 }
+
+/// Largest growth of one cell to the next above a fine layer
+/// (`mesh.fine_height`).
+pub const MAX_STRETCH: f64 = 1.3;
 
 /// Largest K2 accepted with the printed closures (docs/NUMERICS.md §6 item 7).
 pub const PAPER_K2_MAX: f64 = 10.0;

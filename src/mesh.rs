@@ -82,6 +82,56 @@ impl Axis {
         Axis::from_faces(faces, periodic)
     }
 
+    /// `n` cells over `[0, length]`: `n_fine` equal cells over
+    /// `[0, fine]` (the bed), then the other `n - n_fine` growing
+    /// geometrically by [`Axis::stretch`] per cell up to `length`, the
+    /// first of them `stretch` times a fine cell. `None` when the cells above
+    /// the layer cannot grow (they would have to be finer than its cells).
+    pub fn fine_layer(n: usize, length: f64, n_fine: usize, fine: f64) -> Option<Axis> {
+        assert!(0 < n_fine && n_fine < n && 0.0 < fine && fine < length);
+        let q = Axis::stretch(n - n_fine, length - fine, fine / n_fine as f64)?;
+        let dy = fine / n_fine as f64;
+        let mut faces: Vec<f64> = (0..=n_fine)
+            .map(|k| fine * k as f64 / n_fine as f64)
+            .collect();
+        faces[n_fine] = fine;
+        let mut w = dy;
+        for _ in n_fine..n {
+            w *= q;
+            let last = faces[faces.len() - 1];
+            faces.push(last + w);
+        }
+        // The partial sums end at `length` to round-off; pin the end.
+        faces[n] = length;
+        Some(Axis::from_faces(faces, false))
+    }
+
+    /// The growth factor q ≥ 1 of `m` cells of widths w q, w q², … w q^m
+    /// that fill `span`; `None` if `m` cells of width `w` already overfill it.
+    pub fn stretch(m: usize, span: f64, w: f64) -> Option<f64> {
+        let filled = |q: f64| (1..=m).map(|k| w * q.powi(k as i32)).sum::<f64>();
+        if filled(1.0) > span {
+            return None;
+        }
+        // filled(q) increases with q: bisection on [1, hi].
+        let (mut lo, mut hi) = (1.0, 2.0);
+        while filled(hi) < span {
+            hi *= 2.0;
+        }
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if filled(mid) < span {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+            if hi - lo <= 1e-15 * hi {
+                break;
+            }
+        }
+        Some(0.5 * (lo + hi))
+    }
+
     /// An axis from increasing face coordinates.
     pub fn from_faces(faces: Vec<f64>, periodic: bool) -> Axis {
         assert!(faces.len() >= 2);
@@ -222,18 +272,20 @@ impl Grid {
     /// The 1-D avalanche column: one periodic cell of width `width` in x and
     /// `ny` cells over `height` in y, graded by `ratio` (top / bottom cell).
     pub fn column(ny: usize, height: f64, ratio: f64, width: f64) -> Grid {
+        Grid::column_on(Axis::graded(ny, height, ratio, false), width)
+    }
+
+    /// The 1-D avalanche column on the y axis `y`.
+    pub fn column_on(y: Axis, width: f64) -> Grid {
         Grid {
             x: Axis::uniform(1, width, true),
-            y: Axis::graded(ny, height, ratio, false),
+            y,
         }
     }
 
     /// The single periodic column with the y axis of this grid.
     pub fn column_of(&self, width: f64) -> Grid {
-        Grid {
-            x: Axis::uniform(1, width, true),
-            y: self.y.clone(),
-        }
+        Grid::column_on(self.y.clone(), width)
     }
 
     pub fn nx(&self) -> usize {
@@ -271,6 +323,25 @@ mod tests {
         assert!((r - 4.0).abs() < 1e-9, "{r}");
         let total: f64 = (0..50).map(|c| a.width(c)).sum();
         assert!((total - 0.03).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_fine_layer_is_uniform_and_the_cells_above_it_grow_smoothly() {
+        let a = Axis::fine_layer(50, 0.07, 30, 0.008).unwrap();
+        assert_eq!(
+            (a.n(), a.face(0), a.face(30), a.face(50)),
+            (50, 0.0, 0.008, 0.07)
+        );
+        for c in 0..30 {
+            assert!((a.width(c) - 0.008 / 30.0).abs() < 1e-15);
+        }
+        let q = a.width(31) / a.width(30);
+        assert!(q > 1.0 && (a.width(30) / a.width(29) - q).abs() < 1e-9);
+        for c in 31..50 {
+            assert!((a.width(c) / a.width(c - 1) - q).abs() < 1e-9, "cell {c}");
+        }
+        // Too many cells above the layer to grow.
+        assert!(Axis::fine_layer(500, 0.07, 30, 0.008).is_none());
     }
 
     #[test]

@@ -103,6 +103,36 @@ const CASES: &[(&str, &str, &[&str], &[&str])] = &[
         &["mesh.grading_x", "valid"],
     ),
     (
+        "fine layer without its cells",
+        "[mesh]\nfine_height = 0.008\n",
+        &[],
+        &["mesh.fine_cells", "valid"],
+    ),
+    (
+        "fine layer as tall as the column",
+        "[mesh]\nfine_height = 0.03\nfine_cells = 100\n",
+        &[],
+        &["mesh.fine_height", "valid"],
+    ),
+    (
+        "fine layer and grading",
+        "[mesh]\nfine_height = 0.008\nfine_cells = 40\ncells_y = 80\ngrading = 10\n",
+        &[],
+        &["mesh.grading", "leave mesh.grading at 1"],
+    ),
+    (
+        "too few cells above a fine layer",
+        "[mesh]\nfine_height = 0.008\nfine_cells = 60\ncells_y = 64\n",
+        &[],
+        &["mesh.cells_y", "grow by", "valid: 74 to 224"],
+    ),
+    (
+        "too many cells above a fine layer",
+        "[mesh]\nfine_height = 0.008\nfine_cells = 10\ncells_y = 250\n",
+        &[],
+        &["mesh.cells_y", "cannot grow", "valid: 18 to 37"],
+    ),
+    (
         "unknown linear solver",
         "[solver]\nlinear = \"lu\"\n",
         &[],
