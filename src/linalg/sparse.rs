@@ -20,7 +20,8 @@
 //!   preconditioned by a symmetric block Gauss–Seidel sweep over the
 //!   current Jacobian's x-columns (forward along x, then back), each column
 //!   solved exactly by the banded LU of the 1-D path; solved directly when
-//!   it does not converge.
+//!   it does not converge, and the next `DIRECT_SPELL` systems too
+//!   before the sweep is tried again.
 //!
 //! Every preconditioner maps a row-scaled residual r to M⁻¹ r ≈ (R A)⁻¹ r =
 //! A⁻¹ R⁻¹ r, so that R A M⁻¹ ≈ I whatever the rows' scales (docs/NUMERICS.md
@@ -118,6 +119,9 @@ pub struct SparseLu {
     entries_before: Vec<usize>,
     /// The positions of a sequential assembly's additions.
     trail: Trail,
+    /// Solves of [`Method::Columns`] left to be solved directly after the
+    /// sweep failed.
+    direct_spell: usize,
     pub stats: SparseStats,
 }
 
@@ -275,6 +279,12 @@ impl WindowedSink for SparseLu {
     }
 }
 
+/// Solves of [`Method::Columns`] done directly after the sweep failed,
+/// before the sweep is tried again: where one sweep is a poor inverse
+/// (columns coupled as strongly as the cells within one, as in a narrow
+/// periodic row) every solve would otherwise fail first.
+const DIRECT_SPELL: usize = 32;
+
 /// Entries of the pattern per task of the merge of a parallel assembly.
 const MERGE_CHUNK: usize = 1 << 14;
 
@@ -318,6 +328,7 @@ impl SparseLu {
             parts: Vec::new(),
             entries_before: vec![0; n + 1],
             trail: Trail::default(),
+            direct_spell: 0,
             stats: SparseStats::default(),
         }
     }
@@ -596,11 +607,17 @@ impl SparseLu {
                 max_iterations,
                 ..
             } => {
-                self.factor_columns()?;
-                Some((tolerance, max_iterations))
+                if self.direct_spell > 0 {
+                    self.direct_spell -= 1;
+                    None
+                } else {
+                    self.factor_columns()?;
+                    Some((tolerance, max_iterations))
+                }
             }
             _ => None,
         };
+        let sweep = matches!(self.method, Method::Columns { .. }) && krylov.is_some();
         let solved = match krylov {
             Some((tolerance, max_iterations)) => {
                 let (x, iterations) = self.gmres(b, tolerance, max_iterations);
@@ -618,6 +635,11 @@ impl SparseLu {
         if !solved {
             self.factor()?;
             self.apply_factor(b);
+            if sweep {
+                // The sweep failed: the next systems are solved directly,
+                // then the sweep is tried again.
+                self.direct_spell = DIRECT_SPELL;
+            }
         }
         if b.iter().any(|v| !v.is_finite()) {
             return Err(LinearError::Sparse("non-finite solution".into()));
@@ -904,5 +926,66 @@ mod tests {
         let mut x = rhs.clone();
         k.solve(&mut x).unwrap();
         assert_eq!((k.stats.factorisations, k.stats.krylov_fallbacks), (2, 1));
+    }
+
+    /// Where the column sweep fails, the next systems are solved directly
+    /// (no GMRES iterations, a factorisation each), then the sweep is tried
+    /// again; every solution is the direct one.
+    #[test]
+    fn after_a_failed_sweep_the_columns_method_solves_directly_for_a_spell() {
+        let (nx, ny) = (2, 3);
+        let m = nx * ny;
+        let n = m * NV;
+        // Two columns coupled as strongly as the cells within one, unknown
+        // by unknown, so that one sweep is far from the inverse.
+        let assemble = |a: &mut SparseLu| {
+            a.clear();
+            for k in 0..n {
+                a.add(k, k as u32, 4.0 + (k % 5) as f64);
+                let (b, v) = (k / NV, k % NV);
+                let (i, j) = (b % nx, b / nx);
+                let other = (j * nx + (1 - i)) * NV + v;
+                a.add(k, other as u32, -1.5);
+                if j + 1 < ny {
+                    a.add(k, (k + nx * NV) as u32, -1.0);
+                    a.add(k + nx * NV, k as u32, -0.5);
+                }
+            }
+        };
+        let method = Method::Columns {
+            nx,
+            ny,
+            tolerance: 1e-13,
+            max_iterations: 2,
+        };
+        let mut c = SparseLu::new(n, method);
+        let mut d = SparseLu::new(n, Method::Direct);
+        assemble(&mut d);
+        let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+        let mut want = rhs.clone();
+        d.solve(&mut want).unwrap();
+        let solve = |c: &mut SparseLu| {
+            assemble(c);
+            let mut x = rhs.clone();
+            c.solve(&mut x).unwrap();
+            for (a, b) in x.iter().zip(&want) {
+                assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} {b}");
+            }
+        };
+        solve(&mut c);
+        assert_eq!(
+            (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
+            (2, 1)
+        );
+        for _ in 0..DIRECT_SPELL {
+            solve(&mut c);
+        }
+        assert_eq!(c.stats.krylov_iterations, 2, "no sweep during the spell");
+        assert_eq!(c.stats.factorisations, 1 + DIRECT_SPELL);
+        solve(&mut c);
+        assert_eq!(
+            (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
+            (4, 2)
+        );
     }
 }
