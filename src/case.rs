@@ -857,10 +857,19 @@ impl Case {
                         m.fine_height / m.fine_cells as f64,
                         m.height - m.fine_height,
                     );
-                    let most = (span / dy).floor() as usize;
-                    let fewest = (1..=most)
-                        .find(|&k| Axis::stretch(k, span, dy).is_some_and(|q| q <= MAX_STRETCH))
-                        .unwrap_or(most);
+                    let most = ((span / dy).floor() as usize).min(100_000 - m.fine_cells);
+                    // The growth falls as cells are added: bisect for the fewest.
+                    let grows_slowly =
+                        |k: usize| Axis::stretch(k, span, dy).is_some_and(|q| q <= MAX_STRETCH);
+                    let (mut lo, mut fewest) = (1, most.max(1));
+                    while lo < fewest {
+                        let mid = lo + (fewest - lo) / 2;
+                        if grows_slowly(mid) {
+                            fewest = mid;
+                        } else {
+                            lo = mid + 1;
+                        }
+                    }
                     let growth = if q.is_finite() {
                         format!("grow by {q:.3} a cell")
                     } else {

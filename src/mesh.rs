@@ -109,7 +109,16 @@ impl Axis {
     /// The growth factor q ≥ 1 of `m` cells of widths w q, w q², … w q^m
     /// that fill `span`; `None` if `m` cells of width `w` already overfill it.
     pub fn stretch(m: usize, span: f64, w: f64) -> Option<f64> {
-        let filled = |q: f64| (1..=m).map(|k| w * q.powi(k as i32)).sum::<f64>();
+        // w (q + q² + … + q^m) = w q (q^m - 1)/(q - 1), written with
+        // ln_1p/exp_m1 to stay exact as q → 1.
+        let filled = |q: f64| {
+            let d = q - 1.0;
+            if d == 0.0 {
+                w * m as f64
+            } else {
+                w * q * (m as f64 * d.ln_1p()).exp_m1() / d
+            }
+        };
         if filled(1.0) > span {
             return None;
         }
