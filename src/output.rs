@@ -329,6 +329,9 @@ pub struct Summary {
     pub factorisations: usize,
     pub krylov_iterations: usize,
     pub krylov_fallbacks: usize,
+    /// Cells emptied of a drifted negative content on acceptance, the
+    /// deficit taken from the cells with grains (docs/NUMERICS.md §6).
+    pub refilled_cells: usize,
     /// Wall-clock seconds of the whole run, over all its legs.
     pub wall_seconds: f64,
     /// Of the last leg's wall time: residual and Jacobian assembly, linear
@@ -421,6 +424,7 @@ impl Summary {
             factorisations: out.stats.factorisations,
             krylov_iterations: out.stats.krylov_iterations,
             krylov_fallbacks: out.stats.krylov_fallbacks,
+            refilled_cells: out.stats.refilled_cells,
             wall_seconds,
             assembly_seconds: out.stats.assembly_ns as f64 * 1e-9,
             linear_seconds: out.stats.linear_ns as f64 * 1e-9,

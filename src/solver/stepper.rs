@@ -111,6 +111,10 @@ pub struct Stats {
     pub krylov_iterations: usize,
     #[serde(default)]
     pub krylov_fallbacks: usize,
+    /// Cells emptied of a drifted negative content on acceptance (the
+    /// deficit taken from the cells with grains).
+    #[serde(default)]
+    pub refilled_cells: usize,
     /// Wall time in nanoseconds: residual and Jacobian assembly, linear
     /// solves (factorisations included), and of these the sparse numeric
     /// factorisations (0 on the column, whose banded solve factors as it
@@ -153,6 +157,7 @@ impl Stats {
             factorisations: self.factorisations + o.factorisations,
             krylov_iterations: self.krylov_iterations + o.krylov_iterations,
             krylov_fallbacks: self.krylov_fallbacks + o.krylov_fallbacks,
+            refilled_cells: self.refilled_cells + o.refilled_cells,
             assembly_ns: self.assembly_ns + o.assembly_ns,
             linear_ns: self.linear_ns + o.linear_ns,
             factorisation_ns: self.factorisation_ns + o.factorisation_ns,
@@ -1061,6 +1066,7 @@ impl Stepper {
         std::mem::swap(&mut self.prev2, &mut self.prev);
         std::mem::swap(&mut self.prev, &mut self.x);
         self.x.copy_from_slice(&self.trial);
+        self.refill_deficits();
         self.h_prev2 = self.h_prev;
         self.h_prev = h;
         self.t += h;
@@ -1068,6 +1074,50 @@ impl Stepper {
         self.stage_steps += 1;
         self.stats.steps += 1;
         Ok(())
+    }
+
+    /// Cells whose content has drifted below half the accepted undershoot
+    /// are emptied, in the accepted state and in the two states of the BDF
+    /// history (so the next steps see a cell at rest), and in each state
+    /// what that changes is taken from, or given to, the cells with grains
+    /// in proportion to their content: every state keeps its grain volume
+    /// to round-off, which the BDF formulas' own conservation needs.
+    /// Round-off negative content of clear fluid, carried by the ghost
+    /// velocities like grains, otherwise gathers where they converge
+    /// (docs/NUMERICS.md §6 item 5).
+    fn refill_deficits(&mut self) {
+        let threshold = 0.5 * self.opts.phi_floor();
+        let emptied: Vec<usize> = (PHI..self.x.len())
+            .step_by(NV)
+            .filter(|&k| self.x[k] < threshold)
+            .collect();
+        if emptied.is_empty() {
+            return;
+        }
+        let l = self.disc.layout;
+        let grid = &self.disc.grid;
+        let volume = |k: usize| {
+            let (i, j, _) = l.locate(k);
+            grid.volume(i, j)
+        };
+        for state in [&mut self.x, &mut self.prev, &mut self.prev2] {
+            let removed: f64 = emptied.iter().map(|&k| state[k] * volume(k)).sum();
+            for &k in &emptied {
+                state[k] = 0.0;
+            }
+            let content: f64 = (PHI..state.len())
+                .step_by(NV)
+                .filter(|&k| state[k] > 0.0)
+                .map(|k| state[k] * volume(k))
+                .sum();
+            let keep = 1.0 + removed / content;
+            for k in (PHI..state.len()).step_by(NV) {
+                if state[k] > 0.0 {
+                    state[k] *= keep;
+                }
+            }
+        }
+        self.stats.refilled_cells += emptied.len();
     }
 
     /// The state at time `t` in the last accepted step, [t_n - h, t_n], by
@@ -1263,5 +1313,64 @@ fn assemble_jacobian(
     match solver {
         LinearSolver::Column(b) => disc.assemble(x, bdf, ws, r, b.as_mut()),
         LinearSolver::Sparse(s) => disc.assemble_parallel(x, bdf, ws, r, s.as_mut()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::closures::Closures;
+    use crate::mesh::Grid;
+
+    /// Cells drifted below half the accepted undershoot are emptied in the
+    /// state and its history; the grain volume stays what it was; shallower
+    /// round-off undershoots and every other unknown are left alone.
+    #[test]
+    fn a_drifted_deficit_is_emptied_and_taken_from_the_grains() {
+        let grid = Grid::column(12, 0.01, 5.0, 3e-4);
+        let opts = Numerics::default();
+        let disc = Discretisation::new(grid, Closures::montella2021(), [0.0, -9.81], true, &opts);
+        let l = disc.layout;
+        let mut x = vec![0.0; l.len()];
+        for j in 0..12 {
+            x[l.idx(0, j, PHI)] = if j < 6 { 0.58 - 0.01 * j as f64 } else { 0.0 };
+            x[l.idx(0, j, P)] = 1.0 + j as f64;
+        }
+        let floor = opts.phi_floor();
+        x[l.idx(0, 7, PHI)] = 0.8 * floor;
+        x[l.idx(0, 9, PHI)] = 0.3 * floor;
+        x[l.idx(0, 10, PHI)] = 1e-9;
+        let grid = Grid::column(12, 0.01, 5.0, 3e-4);
+        let volume = |state: &[f64]| -> f64 {
+            (0..12)
+                .map(|j| state[l.idx(0, j, PHI)] * grid.volume(0, j))
+                .sum()
+        };
+        let mut s = Stepper::new(disc, opts, 0.0, x.clone());
+        let mut older = x.clone();
+        older[l.idx(0, 7, PHI)] = 0.2 * floor;
+        older[l.idx(0, 3, PHI)] = 0.5;
+        s.prev.copy_from_slice(&older);
+        s.prev2.copy_from_slice(&x);
+        let before = [volume(&s.x), volume(&s.prev), volume(&s.prev2)];
+        s.refill_deficits();
+        let after = [volume(&s.x), volume(&s.prev), volume(&s.prev2)];
+        for (a, b) in after.iter().zip(before) {
+            assert!((a - b).abs() <= 1e-15 * b, "{after:?} {before:?}");
+        }
+        let k = l.idx(0, 7, PHI);
+        assert_eq!((s.x[k], s.prev[k], s.prev2[k]), (0.0, 0.0, 0.0));
+        assert_eq!(s.x[l.idx(0, 9, PHI)], 0.3 * floor);
+        assert!(s.x[l.idx(0, 0, PHI)] < 0.58 && s.x[l.idx(0, 0, PHI)] > 0.58 * (1.0 - 1e-6));
+        for (k, (a, b)) in s.x.iter().zip(&x).enumerate() {
+            if k % NV != PHI {
+                assert_eq!(a, b);
+            }
+        }
+        assert_eq!(s.stats.refilled_cells, 1);
+        // Nothing below the threshold: nothing changes.
+        let kept = s.x.clone();
+        s.refill_deficits();
+        assert_eq!(s.x, kept);
     }
 }
