@@ -518,7 +518,7 @@ fn bench(end: Option<f64>, file: Option<&Path>, set: &[String]) -> ExitCode {
     );
     println!(
         "time: assembly {:.3} s, linear solves {:.3} s (factorisations {:.3} s, {} of them; \
-         {} Krylov iterations, {} fallbacks), other {:.3} s; {} cells refilled",
+         {} Krylov iterations, {} fallbacks), other {:.3} s; cells refilled: {}",
         total.assembly_ns as f64 * 1e-9,
         total.linear_ns as f64 * 1e-9,
         total.factorisation_ns as f64 * 1e-9,
