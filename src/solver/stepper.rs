@@ -1100,16 +1100,29 @@ impl Stepper {
             let (i, j, _) = l.locate(k);
             grid.volume(i, j)
         };
-        for state in [&mut self.x, &mut self.prev, &mut self.prev2] {
+        let balance = |state: &[f64]| -> (f64, f64) {
             let removed: f64 = emptied.iter().map(|&k| state[k] * volume(k)).sum();
+            let content: f64 = (PHI..state.len())
+                .step_by(NV)
+                .filter(|&k| state[k] > 0.0 && !emptied.contains(&k))
+                .map(|k| state[k] * volume(k))
+                .sum();
+            (removed, content)
+        };
+        // Grains enough to take the deficit from in every state (a box of
+        // nothing but fluid has none): otherwise the state stays as it is.
+        let states = [&self.x, &self.prev, &self.prev2];
+        if states.iter().any(|s| {
+            let (removed, content) = balance(s);
+            content <= 0.0 || removed + content <= 0.0
+        }) {
+            return;
+        }
+        for state in [&mut self.x, &mut self.prev, &mut self.prev2] {
+            let (removed, content) = balance(state);
             for &k in &emptied {
                 state[k] = 0.0;
             }
-            let content: f64 = (PHI..state.len())
-                .step_by(NV)
-                .filter(|&k| state[k] > 0.0)
-                .map(|k| state[k] * volume(k))
-                .sum();
             let keep = 1.0 + removed / content;
             for k in (PHI..state.len()).step_by(NV) {
                 if state[k] > 0.0 {
@@ -1372,5 +1385,14 @@ mod tests {
         let kept = s.x.clone();
         s.refill_deficits();
         assert_eq!(s.x, kept);
+        // No grains to take a deficit from: nothing changes either.
+        let mut fluid = vec![0.0; l.len()];
+        fluid[l.idx(0, 4, PHI)] = 0.8 * floor;
+        s.x.copy_from_slice(&fluid);
+        s.prev.copy_from_slice(&fluid);
+        s.prev2.copy_from_slice(&fluid);
+        s.refill_deficits();
+        assert_eq!(s.x, fluid);
+        assert_eq!(s.stats.refilled_cells, 1);
     }
 }
