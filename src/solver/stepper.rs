@@ -1111,15 +1111,15 @@ impl Stepper {
         };
         // Grains enough to take the deficit from in every state (a box of
         // nothing but fluid has none): otherwise the state stays as it is.
-        let states = [&self.x, &self.prev, &self.prev2];
-        if states.iter().any(|s| {
-            let (removed, content) = balance(s);
-            content <= 0.0 || removed + content <= 0.0
-        }) {
+        let balances = [balance(&self.x), balance(&self.prev), balance(&self.prev2)];
+        if balances
+            .iter()
+            .any(|&(removed, content)| content <= 0.0 || removed + content <= 0.0)
+        {
             return;
         }
-        for state in [&mut self.x, &mut self.prev, &mut self.prev2] {
-            let (removed, content) = balance(state);
+        let states = [&mut self.x, &mut self.prev, &mut self.prev2];
+        for (state, (removed, content)) in states.into_iter().zip(balances) {
             for &k in &emptied {
                 state[k] = 0.0;
             }
