@@ -574,15 +574,13 @@ impl Case {
         if m.is_column() {
             return Grid::column_on(y, m.length);
         }
-        Grid {
-            x: crate::mesh::Axis::graded_both_ends(
-                m.cells_x,
-                m.length,
-                m.grading_x,
-                m.x_boundary == XBoundary::Periodic,
-            ),
-            y,
-        }
+        let x = crate::mesh::Axis::graded_both_ends(
+            m.cells_x,
+            m.length,
+            m.grading_x,
+            m.x_boundary == XBoundary::Periodic,
+        );
+        Grid::plane(x, y)
     }
 
     /// The closure model of this case.

@@ -1,10 +1,12 @@
-//! Structured rectilinear grid: one type for the 1-D column and the 2-D box.
+//! Structured rectilinear grid: one type for the 1-D column, the 2-D box and
+//! a 3-D box.
 //!
 //! Each axis is described by its face coordinates, so stretched grids need no
 //! special case: every operator is written in finite-volume form with cell
-//! widths and centre distances. x is down-slope, y bed-normal (up), z is a flat
-//! span-wise axis of one cell. The 1-D avalanche column is this grid with one
-//! periodic cell in x.
+//! widths and centre distances. x is down-slope, y bed-normal (up), z
+//! span-wise. In the column and the 2-D box z is flat: one periodic cell of
+//! unit width, so volumes are per unit span. The 1-D avalanche column is
+//! this grid with one periodic cell in x.
 
 /// One coordinate axis: cells between consecutive faces.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,6 +29,12 @@ struct FaceGeometry {
 }
 
 impl Axis {
+    /// The flat span-wise axis of the 1-D and 2-D grids: one periodic cell
+    /// of unit width.
+    pub fn flat() -> Axis {
+        Axis::uniform(1, 1.0, true)
+    }
+
     /// `n` equal cells over `[0, length]`.
     pub fn uniform(n: usize, length: f64, periodic: bool) -> Axis {
         Axis::graded(n, length, 1.0, periodic)
@@ -270,14 +278,25 @@ impl Axis {
     }
 }
 
-/// The grid: x (down-slope) and y (bed-normal) axes; z is flat.
+/// The grid: x (down-slope), y (bed-normal) and z (span-wise) axes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid {
     pub x: Axis,
     pub y: Axis,
+    pub z: Axis,
 }
 
 impl Grid {
+    /// The 2-D grid on axes `x` and `y`, z flat ([`Axis::flat`]).
+    pub fn plane(x: Axis, y: Axis) -> Grid {
+        Grid::solid(x, y, Axis::flat())
+    }
+
+    /// The 3-D grid on axes `x`, `y` and `z`.
+    pub fn solid(x: Axis, y: Axis, z: Axis) -> Grid {
+        Grid { x, y, z }
+    }
+
     /// The 1-D avalanche column: one periodic cell of width `width` in x and
     /// `ny` cells over `height` in y, graded by `ratio` (top / bottom cell).
     pub fn column(ny: usize, height: f64, ratio: f64, width: f64) -> Grid {
@@ -286,10 +305,7 @@ impl Grid {
 
     /// The 1-D avalanche column on the y axis `y`.
     pub fn column_on(y: Axis, width: f64) -> Grid {
-        Grid {
-            x: Axis::uniform(1, width, true),
-            y,
-        }
+        Grid::plane(Axis::uniform(1, width, true), y)
     }
 
     /// The single periodic column with the y axis of this grid.
@@ -305,8 +321,18 @@ impl Grid {
         self.y.n()
     }
 
+    pub fn nz(&self) -> usize {
+        self.z.n()
+    }
+
     pub fn cells(&self) -> usize {
-        self.nx() * self.ny()
+        self.nx() * self.ny() * self.nz()
+    }
+
+    /// Whether z is flat: one periodic cell, so nothing varies along it and
+    /// the span-wise velocities are not unknowns (the 1-D and 2-D grids).
+    pub fn is_flat_z(&self) -> bool {
+        self.nz() == 1 && self.z.periodic()
     }
 
     /// Whether the grid is a single periodic column (the 1-D case).
@@ -314,9 +340,15 @@ impl Grid {
         self.nx() == 1 && self.x.periodic()
     }
 
-    /// Cell volume per unit span [m^2].
+    /// Volume of cell (i, j) of the first z-layer: per unit span [m^2] on
+    /// a flat z.
     pub fn volume(&self, i: usize, j: usize) -> f64 {
-        self.x.width(i) * self.y.width(j)
+        self.volume_at(i, j, 0)
+    }
+
+    /// Volume of cell (i, j, k) [m^3; m^2 per unit span on a flat z].
+    pub fn volume_at(&self, i: usize, j: usize, k: usize) -> f64 {
+        self.x.width(i) * self.y.width(j) * self.z.width(k)
     }
 }
 

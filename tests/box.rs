@@ -13,7 +13,7 @@ use dilatant::numerics::{Linear, Numerics};
 use dilatant::simulation::{Outcome, Simulation, tile_column};
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
-use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS};
+use dilatant::solver::layout::{Layout, NAMES, NV, P, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use dilatant::solver::lin::NoJacobian;
 use dilatant::solver::stepper::{StepError, Stepper, StepperState};
 use std::sync::Arc;
@@ -143,10 +143,10 @@ fn a_periodic_row_of_columns_is_the_column() {
 #[test]
 fn a_closed_tilted_box_of_fluid_stays_at_rest() {
     let (sim, _) = tilt_state(&["bed.phi0=0.592", "mesh.cells_y=60"]);
-    let grid = Grid {
-        x: Axis::graded_both_ends(6, 0.02, 2.0, false),
-        y: Axis::graded(8, 0.01, 2.0, false),
-    };
+    let grid = Grid::plane(
+        Axis::graded_both_ends(6, 0.02, 2.0, false),
+        Axis::graded(8, 0.01, 2.0, false),
+    );
     let opts = sim.case.solver.clone();
     let l = Layout::new(&grid);
     let mut x = vec![0.0; l.len()];
@@ -182,10 +182,10 @@ fn a_closed_tilted_box_of_fluid_stays_at_rest() {
 fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
     let (sim, x0) = tilt_state(&["bed.phi0=0.592", "mesh.cells_y=60"]);
     let opts = sim.case.solver.clone();
-    let grid = Grid {
-        x: Axis::graded_both_ends(5, 0.01, 2.0, false),
-        y: sim.settle_grid.y.clone(),
-    };
+    let grid = Grid::plane(
+        Axis::graded_both_ends(5, 0.01, 2.0, false),
+        sim.settle_grid.y.clone(),
+    );
     let l = Layout::new(&grid);
     let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &l);
     let flat = [0.0, -sim.case.physics.gravity];
@@ -215,10 +215,10 @@ fn a_horizontal_settled_bed_in_a_closed_box_stays_at_rest() {
 /// box's grid and its state, the column copied along x.
 fn loose_box(nx: usize, ratio: f64) -> (Simulation, Grid, Vec<f64>) {
     let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
-    let grid = Grid {
-        x: Axis::graded_both_ends(nx, 0.012, ratio, false),
-        y: sim.settle_grid.y.clone(),
-    };
+    let grid = Grid::plane(
+        Axis::graded_both_ends(nx, 0.012, ratio, false),
+        sim.settle_grid.y.clone(),
+    );
     let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &Layout::new(&grid));
     (sim, grid, x)
 }
@@ -490,7 +490,7 @@ fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
     assert!(res <= tolerance * rhs, "residual {res:e} of {rhs:e}");
     // Each unknown agrees with the direct solve, relative to its slot's
     // largest update.
-    for (var, name) in NAMES.iter().enumerate() {
+    for (var, name) in NAMES.iter().enumerate().take(NV) {
         let big = (var..n)
             .step_by(NV)
             .map(|k| xd[k].abs())
@@ -753,4 +753,129 @@ fn the_quick_dense_box_has_negative_pore_pressure_at_the_probe_before_it_flows()
             s.t
         );
     }
+}
+
+/// The 2-D state `x` on `plane` copied to every z-layer of `slab`, the
+/// span-wise velocities zero.
+fn extrude(plane: &Layout, x: &[f64], slab: &Layout) -> Vec<f64> {
+    let mut out = vec![0.0; slab.len()];
+    for j in 0..slab.ny {
+        for k in 0..slab.nz {
+            for i in 0..slab.nx {
+                for var in 0..NV {
+                    out[slab.idx_at((i, j, k), var)] = x[plane.idx(i, j, var)];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The largest difference between each z-layer of the slab state `s` and
+/// the plane state `x`, per slot, relative to the slot's largest magnitude
+/// in `x`, but for the ghost solid velocities of cells with φ below
+/// `ghost` (there the solution does not determine them); and the largest
+/// span-wise velocity of `s`.
+fn slab_against_plane(
+    plane: &Layout,
+    x: &[f64],
+    slab: &Layout,
+    s: &[f64],
+    ghost: f64,
+) -> (f64, f64) {
+    let mut worst = 0.0f64;
+    for var in 0..NV {
+        let big = (var..x.len())
+            .step_by(NV)
+            .map(|k| x[k].abs())
+            .fold(0.0, f64::max);
+        if big == 0.0 {
+            continue;
+        }
+        for j in 0..slab.ny {
+            for k in 0..slab.nz {
+                for i in 0..slab.nx {
+                    let solid = matches!(var, US | VS);
+                    if solid && x[plane.idx(i, j, PHI)] < ghost {
+                        continue;
+                    }
+                    let a = x[plane.idx(i, j, var)];
+                    let b = s[slab.idx_at((i, j, k), var)];
+                    worst = worst.max((a - b).abs() / big);
+                }
+            }
+        }
+    }
+    let phi = |k: usize| s[k - k % slab.nv + PHI];
+    let w = (0..s.len())
+        .filter(|&k| k % slab.nv == WF || (k % slab.nv == WS && phi(k) >= ghost))
+        .map(|k| s[k].abs())
+        .fold(0.0, f64::max);
+    (worst, w)
+}
+
+/// A slab two cells deep, periodic and uniform along z (the 3-D operators:
+/// z-faces, z-fluxes, the edges along x and y, the six-component strain
+/// norm, ten unknowns a cell) is the 2-D box. On the tilted loose box of
+/// 4 graded columns with walls, its residual at the box's state is the
+/// box's in every layer, and driven over the box's own time steps for 1 s
+/// after the tilt its state stays the box's in every layer within the
+/// Newton tolerance, with no span-wise flow.
+#[test]
+fn a_slab_uniform_along_z_is_the_plane_box() {
+    const END: f64 = 1.0;
+    let (sim, grid, x) = loose_box(4, 2.0);
+    let slab = Grid::solid(grid.x.clone(), grid.y.clone(), Axis::uniform(2, 3e-3, true));
+    let (lp, ls) = (Layout::new(&grid), Layout::new(&slab));
+    assert_eq!(ls.nv, 10);
+    let opts = Numerics {
+        linear: Linear::Direct,
+        ..sim.case.solver.clone()
+    };
+    let mut plane = Stepper::new(tilted(&sim, grid, &opts), opts.clone(), 0.0, x.clone());
+    let xs = extrude(&lp, &x, &ls);
+    let mut solid = Stepper::new(tilted(&sim, slab, &opts), opts, 0.0, xs);
+    // The residuals at the tilt, with the BDF1 history of a 1 ms step.
+    let residual = |s: &Stepper, state: &[f64]| {
+        let bdf = Bdf {
+            c0: 1e3,
+            hist: state.iter().map(|v| -1e3 * v).collect(),
+        };
+        let mut ws = Workspace::new(&s.disc.grid);
+        let mut r = vec![0.0; state.len()];
+        s.disc
+            .assemble(state, &bdf, &mut ws, &mut r, &mut NoJacobian);
+        r
+    };
+    let (rp, rs) = (residual(&plane, &plane.x), residual(&solid, &solid.x));
+    let (worst, w) = slab_against_plane(&lp, &rp, &ls, &rs, f64::NEG_INFINITY);
+    assert!(worst < 1e-12, "residual: {worst:e} of the largest");
+    assert!(w < 1e-12, "span-wise momentum residual {w:e}");
+    // Over the box's own steps while the slab accepts them (their error
+    // norms differ: the slab's counts its span-wise velocities), then
+    // each on its own steps to the same end.
+    let (mut same, mut steps) = (true, 0);
+    while plane.t < END {
+        let h = plane.step(END - plane.t).expect("the box steps");
+        if same {
+            same = solid.step(h).expect("the slab steps") == h;
+            steps += same as usize;
+        }
+    }
+    while solid.t < END {
+        solid.step(END - solid.t).expect("the slab steps");
+    }
+    let (worst, w) = slab_against_plane(&lp, &plane.x, &ls, &solid.x, 1e-3);
+    let umax = (US..plane.x.len())
+        .step_by(NV)
+        .map(|k| plane.x[k].abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{steps} of {} steps the same: layers within {worst:e} of the box at {END} s, \
+         |u_z| ≤ {w:e} (|u_x| ≤ {umax:e})",
+        plane.stats.steps
+    );
+    assert!(umax > 1e-6, "the bed moves: |u_x| ≤ {umax:e}");
+    assert!(worst < 1e-3, "state: {worst:e} of the largest");
+    assert!(w < 1e-9 * umax, "span-wise velocity {w:e}");
 }

@@ -1,13 +1,13 @@
 //! The analytic Jacobian equals finite differences of the residual, on the
-//! 1-D column and on 2-D grids with periodic and walled x, for both closure
-//! sets. The residual and Jacobian come from the same code (`Lin`), so this
+//! 1-D column, on 2-D grids with periodic and walled x, and on 3-D grids
+//! with periodic and walled z, for both closure sets. The residual and Jacobian come from the same code (`Lin`), so this
 //! checks the closures' partials, the chain rule and the stencils.
 
 use dilatant::closures::{Closures, Form, StrainRate};
 use dilatant::mesh::{Axis, Grid};
 use dilatant::numerics::Numerics;
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
-use dilatant::solver::layout::{NAMES, NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use dilatant::solver::layout::{NAMES, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use dilatant::solver::lin::Sink;
 
 struct Dense {
@@ -36,7 +36,7 @@ fn state(d: &Discretisation) -> Vec<f64> {
         ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     };
     for j in 0..ny {
-        for i in 0..l.nx {
+        for i in 0..l.columns() {
             let phi = if j < bed {
                 0.59 - 0.002 * j as f64 + 0.001 * rnd()
             } else if j == bed {
@@ -53,7 +53,11 @@ fn state(d: &Discretisation) -> Vec<f64> {
             x[l.idx(i, j, UF)] = 1e-4 * y * (1.0 + 0.3 * rnd());
             x[l.idx(i, j, VS)] = 1e-7 * rnd();
             x[l.idx(i, j, VF)] = 1e-7 * rnd();
-            for var in [US, UF, VS, VF] {
+            if l.nv > WS {
+                x[l.idx(i, j, WS)] = 3e-5 * y * (1.0 + 0.3 * rnd());
+                x[l.idx(i, j, WF)] = 3e-5 * y * (1.0 + 0.3 * rnd());
+            }
+            for &var in l.velocity_slots() {
                 if l.is_dummy(i, j, var) {
                     x[l.idx(i, j, var)] = 0.0;
                 }
@@ -85,6 +89,7 @@ fn assembled(d: &Discretisation, x: &[f64]) -> (Bdf, Workspace, Vec<f64>, Dense)
 
 fn check(d: &Discretisation, what: &str) {
     let n = d.len();
+    let nv = d.layout.nv;
     let x = state(d);
     let (bdf, mut ws, r, jac) = assembled(d, &x);
     let mut none = dilatant::solver::lin::NoJacobian;
@@ -108,10 +113,10 @@ fn check(d: &Discretisation, what: &str) {
     for k in 0..n {
         // Steps large enough to beat round-off in residuals of O(100), small
         // enough to stay on one side of the model's kinks.
-        let h = match k % NV {
+        let h = match k % nv {
             PHI | PHI_PL => 1e-7,
             P | P_SS => 1e-6,
-            US | UF => 1e-9,
+            US | UF | WS | WF => 1e-9,
             _ => 1e-11,
         };
         // Central differences at h and h/2, Richardson-extrapolated: the
@@ -140,10 +145,10 @@ fn check(d: &Discretisation, what: &str) {
                     err,
                     format!(
                         "row {} ({}) col {} ({}): analytic {an:e}, fd {fd:e}",
-                        i / NV,
-                        NAMES[i % NV],
-                        k / NV,
-                        NAMES[k % NV]
+                        i / nv,
+                        NAMES[i % nv],
+                        k / nv,
+                        NAMES[k % nv]
                     ),
                 );
             }
@@ -205,10 +210,10 @@ fn stretched_column_jacobian_matches_finite_differences() {
 #[test]
 fn two_d_jacobian_matches_finite_differences() {
     for periodic in [true, false] {
-        let grid = Grid {
-            x: Axis::uniform(3, 6e-4, periodic),
-            y: Axis::uniform(6, 6e-4, false),
-        };
+        let grid = Grid::plane(
+            Axis::uniform(3, 6e-4, periodic),
+            Axis::uniform(6, 6e-4, false),
+        );
         let d = tilted(grid, closures(false));
         check(
             &d,
@@ -226,10 +231,10 @@ fn two_d_jacobian_matches_finite_differences() {
 #[test]
 fn graded_walled_box_jacobian_matches_finite_differences() {
     for paper in [false, true] {
-        let grid = Grid {
-            x: Axis::graded_both_ends(5, 1.5e-3, 3.0, false),
-            y: Axis::graded(6, 6e-4, 2.0, false),
-        };
+        let grid = Grid::plane(
+            Axis::graded_both_ends(5, 1.5e-3, 3.0, false),
+            Axis::graded(6, 6e-4, 2.0, false),
+        );
         let d = tilted(grid, closures(paper));
         check(
             &d,
@@ -242,6 +247,29 @@ fn graded_walled_box_jacobian_matches_finite_differences() {
     }
 }
 
+/// A 3-D box (the z-faces and z-fluxes, the edges along x and y, the
+/// six-component strain norm): walls in x and z, graded in x and y, and a
+/// z periodic over three cells, for both closure sets.
+#[test]
+fn three_d_jacobian_matches_finite_differences() {
+    for (paper, periodic_z) in [(false, false), (true, false), (false, true)] {
+        let z = if periodic_z {
+            Axis::uniform(3, 9e-4, true)
+        } else {
+            Axis::graded_both_ends(3, 9e-4, 2.0, false)
+        };
+        let grid = Grid::solid(
+            Axis::graded_both_ends(3, 9e-4, 2.0, false),
+            Axis::graded(5, 5e-4, 2.0, false),
+            z,
+        );
+        let d = tilted(grid, closures(paper));
+        assert_eq!(d.layout.nv, 10);
+        let what = format!("3-D box, paper {paper}, periodic z {periodic_z}");
+        check(&d, &what);
+    }
+}
+
 /// A residual assembled over a window of rows equals, bit for bit, the full
 /// residual in the unknowns of those rows (the line search relies on it).
 #[test]
@@ -249,10 +277,12 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
     use dilatant::solver::lin::NoJacobian;
     let grids = [
         Grid::column(16, 1.6e-3, 2.0, 3e-4),
-        Grid {
-            x: Axis::uniform(3, 6e-4, false),
-            y: Axis::uniform(9, 6e-4, false),
-        },
+        Grid::plane(Axis::uniform(3, 6e-4, false), Axis::uniform(9, 6e-4, false)),
+        Grid::solid(
+            Axis::uniform(3, 6e-4, false),
+            Axis::uniform(9, 6e-4, false),
+            Axis::uniform(2, 4e-4, false),
+        ),
     ];
     for grid in grids {
         let ny = grid.ny();
@@ -283,8 +313,8 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
             let mut part = vec![f64::NAN; d.len()];
             d.assemble_rows(&x, &bdf, &mut ws, &mut part, &mut NoJacobian, rows.clone());
             for j in rows.clone() {
-                for i in 0..l.nx {
-                    for (var, name) in NAMES.iter().enumerate() {
+                for i in 0..l.columns() {
+                    for (var, name) in NAMES.iter().enumerate().take(l.nv) {
                         let k = l.idx(i, j, var);
                         assert_eq!(
                             part[k].to_bits(),
@@ -370,10 +400,10 @@ fn a_periodic_row_of_columns_has_the_column_residual_and_jacobian() {
     for paper in [false, true] {
         let column = tilted(Grid::column(12, 1.2e-3, 1.0, 3e-4), closures(paper));
         let wide = tilted(
-            Grid {
-                x: Axis::uniform(3, 9e-4, true),
-                y: Axis::uniform(12, 1.2e-3, false),
-            },
+            Grid::plane(
+                Axis::uniform(3, 9e-4, true),
+                Axis::uniform(12, 1.2e-3, false),
+            ),
             closures(paper),
         );
         let (lc, lw) = (column.layout, wide.layout);
@@ -406,7 +436,7 @@ fn a_periodic_row_of_columns_has_the_column_residual_and_jacobian() {
             .map(|r| (0..n).map(|c| jw.a[r * n + c] * vw[c]).sum())
             .collect();
         for j in 0..lc.ny {
-            for (var, name) in NAMES.iter().enumerate() {
+            for (var, name) in NAMES.iter().enumerate().take(lc.nv) {
                 let kc = lc.idx(0, j, var);
                 let row_max = (0..nc)
                     .map(|c| jc.a[kc * nc + c].abs())

@@ -20,14 +20,19 @@
 //! face control volume, φ^w the content that weighs on the face (the half of
 //! a cell facing against gravity holds no more than the cell beyond it, so a
 //! partly filled cell rests on its lower face; see docs/NUMERICS.md §3).
-//! Stresses: τ = 2 η dev(D); normal components at cells, shear at corners.
+//! Stresses: τ = 2 η dev(D); normal components at cells, shear components
+//! on the edges of the cells: D_xy on the edges along z (the *corners* of
+//! the 2-D grid), and on a 3-D grid D_xz on the edges along y and D_yz on
+//! those along x. Every operator is written per axis, so the column, the
+//! 2-D box and a 3-D box are the same code; on a flat z the z-terms are
+//! absent (docs/NUMERICS.md §13).
 //!
 //! Every quantity is a [`Lin`] so the same code yields the Jacobian.
 
-use super::layout::{Layout, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::layout::{Layout, P, P_SS, PHI, PHI_PL, US, VS, WS};
 use super::lin::{Lin, Sink, WindowedSink, emit, emit_product};
 use crate::closures::{Closures, strain};
-use crate::mesh::Grid;
+use crate::mesh::{Axis, Grid};
 use crate::numerics::Numerics;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -49,13 +54,15 @@ const WINDOW_ROWS: usize = 4;
 /// positivity correction of the upwind donor (docs/NUMERICS.md §6 item 4).
 const DONOR_EPS: f64 = 1e-12;
 
+/// A cell (i, j, k).
+type Cell = (usize, usize, usize);
+
 /// The time-derivative approximation ∂q/∂t ≈ c0 q + hist\[q\] for one step.
 #[derive(Clone, Debug)]
 pub struct Bdf {
     pub c0: f64,
     pub hist: Vec<f64>,
 }
-
 /// The discrete problem of one stage (settling or avalanche).
 #[derive(Clone, Debug)]
 pub struct Discretisation {
@@ -82,7 +89,7 @@ pub struct Discretisation {
     /// Scale of the dilute tail of the p_ss relaxation (0: off).
     pub dilute_phi: f64,
     /// The cell whose mixture equation is replaced by p = 0.
-    pub p_ref_cell: (usize, usize),
+    pub p_ref_cell: (usize, usize, usize),
     /// Particle pressure at or below which the frictional viscosity is
     /// explicit (see [`Discretisation::freeze_viscosity`]) \[Pa\].
     pub ghost_pressure: f64,
@@ -93,6 +100,9 @@ pub struct Discretisation {
     /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
     /// on y-faces, x-advection) cancel exactly. They are skipped.
     flat_x: bool,
+    /// z is flat ([`Grid::is_flat_z`]): no z-faces, no span-wise velocities,
+    /// no edges along x or y; the z-terms are absent.
+    flat_z: bool,
 }
 
 /// The state an assembly reads, and whether it is residual-only
@@ -171,26 +181,68 @@ fn balanced_windows(
 struct CellQ {
     /// Particle pressure P = max(p_c + p_ss, P_min).
     p: Lin<4>,
-    /// D_xx, D_yy per phase (0 solid, 1 fluid).
+    /// D_xx, D_yy, D_zz per phase (0 solid, 1 fluid); D_zz on a 3-D grid only.
     dxx: [Lin<2>; 2],
     dyy: [Lin<2>; 2],
+    dzz: [Lin<2>; 2],
     /// ‖D^s‖.
-    strain: Lin<24>,
+    strain: Lin<56>,
     /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D).
-    visc: [Lin<32>; 2],
-    /// Deviatoric normal strain rates [phase][xx, yy].
-    dev: [[Lin<4>; 2]; 2],
+    visc: [Lin<64>; 2],
+    /// Deviatoric normal strain rates [phase][xx, yy, zz] (zz: 3-D only).
+    dev: [[Lin<6>; 3]; 2],
 }
 
-/// Corner quantities (x-face f, y-face g).
+/// The quantities of one edge of the family of the axis pair (a, b): the
+/// corners (x, y) of the 2-D grid, and on a 3-D grid the edges (x, z) and
+/// (y, z).
 #[derive(Clone, Copy)]
-struct CornerQ {
-    dudy: [Lin<2>; 2],
-    dvdx: [Lin<2>; 2],
-    /// D_xy per phase.
-    dxy: [Lin<4>; 2],
-    /// Viscosities per phase: ρs ν^s and η_eff (τ_xy = 2 visc D_xy).
-    visc: [Lin<48>; 2],
+struct EdgeQ {
+    /// ∂u_a/∂b per phase.
+    da: [Lin<2>; 2],
+    /// ∂u_b/∂a per phase.
+    db: [Lin<2>; 2],
+    /// D_ab per phase.
+    d: [Lin<4>; 2],
+    /// Viscosities per phase: ρs ν^s and η_eff (τ_ab = 2 visc D_ab).
+    visc: [Lin<80>; 2],
+}
+
+/// An axis of the grid, and the direction of a face's normal.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Dir {
+    X,
+    Y,
+    Z,
+}
+
+/// A family of edges: the pair of axes (a, b) its shear component D_ab
+/// couples. An edge of the family sits on face `fa` of axis a and face `fb`
+/// of axis b, in cell `n` of the third axis.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Pair {
+    Xy,
+    Xz,
+    Yz,
+}
+
+impl Pair {
+    fn axes(self) -> (Dir, Dir) {
+        match self {
+            Pair::Xy => (Dir::X, Dir::Y),
+            Pair::Xz => (Dir::X, Dir::Z),
+            Pair::Yz => (Dir::Y, Dir::Z),
+        }
+    }
+
+    /// The cell at place `a` on axis a, `b` on axis b and `n` on the third.
+    fn cell(self, a: usize, b: usize, n: usize) -> Cell {
+        match self {
+            Pair::Xy => (a, b, n),
+            Pair::Xz => (a, n, b),
+            Pair::Yz => (n, a, b),
+        }
+    }
 }
 
 /// Cell-centre fields of a state (see [`Discretisation::cell_fields`]).
@@ -205,12 +257,14 @@ pub struct CellFields {
 /// Scratch memory for an assembly, allocated once per grid.
 pub struct Workspace {
     cells: Vec<CellQ>,
-    corners: Vec<CornerQ>,
+    /// The edges of each family, [`Pair`] order (the last two empty on a
+    /// flat z).
+    edges: [Vec<EdgeQ>; 3],
     /// ρs ν^s frozen at the reference (predicted) state, where the particle
     /// pressure is too small for an implicit frictional viscosity (see
     /// [`Discretisation::freeze_viscosity`]); `None` where ν^s is implicit.
     frozen_cells: Vec<Option<f64>>,
-    frozen_corners: Vec<Option<f64>>,
+    frozen_edges: [Vec<Option<f64>>; 3],
     /// Whether the next `prepare` records the frozen viscosities (it
     /// lowers the flag).
     recording: bool,
@@ -231,52 +285,69 @@ impl Workspace {
             p: Lin::cst(0.0),
             dxx: [Lin::cst(0.0); 2],
             dyy: [Lin::cst(0.0); 2],
+            dzz: [Lin::cst(0.0); 2],
             strain: Lin::cst(0.0),
             visc: [Lin::cst(0.0); 2],
-            dev: [[Lin::cst(0.0); 2]; 2],
+            dev: [[Lin::cst(0.0); 3]; 2],
         };
-        let corner = CornerQ {
-            dudy: [Lin::cst(0.0); 2],
-            dvdx: [Lin::cst(0.0); 2],
-            dxy: [Lin::cst(0.0); 2],
+        let edge = EdgeQ {
+            da: [Lin::cst(0.0); 2],
+            db: [Lin::cst(0.0); 2],
+            d: [Lin::cst(0.0); 2],
             visc: [Lin::cst(0.0); 2],
         };
-        let corners = grid.x.face_count() * (grid.ny() + 1);
+        let counts = edge_counts(grid);
         Workspace {
             cells: vec![cell; grid.cells()],
-            corners: vec![corner; corners],
+            edges: counts.map(|n| vec![edge; n]),
             frozen_cells: vec![None; grid.cells()],
-            frozen_corners: vec![None; corners],
+            frozen_edges: counts.map(|n| vec![None; n]),
             recording: false,
             window_r: Vec::new(),
         }
     }
 }
 
-/// Axis of a face's normal.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Dir {
-    X,
-    Y,
+/// Edges of each [`Pair`] family of `grid`.
+fn edge_counts(grid: &Grid) -> [usize; 3] {
+    let (cx, ny, nz) = (grid.x.face_count(), grid.ny(), grid.nz());
+    if grid.is_flat_z() {
+        [cx * (ny + 1) * nz, 0, 0]
+    } else {
+        let cz = grid.z.face_count();
+        [cx * (ny + 1) * nz, cx * cz * ny, grid.nx() * cz * (ny + 1)]
+    }
 }
 
-/// Geometry of one momentum control volume (a face), for either axis.
+/// One tangential axis of a momentum control volume.
+#[derive(Clone, Copy)]
+struct Tangent {
+    dir: Dir,
+    /// Width of the control volume along it.
+    width: f64,
+    pair: Pair,
+    /// The two edges bounding the face along it (indices in `pair`'s family).
+    edges: [usize; 2],
+    /// Whether the face's normal is the pair's first axis: ∂u_n/∂t is then
+    /// the edges' `da`, else their `db`.
+    normal_first: bool,
+}
+
+/// Geometry of one momentum control volume (a face), for any axis.
 struct Face {
     dir: Dir,
     /// Row of the unknown (solid slot; the fluid slot is +1).
     slot: usize,
     /// Cells below and above along the normal.
-    lo: (usize, usize),
-    hi: (usize, usize),
+    lo: Cell,
+    hi: Cell,
     /// Centre distance across the face.
     h: f64,
     /// Widths along the normal of the two cells.
     w_lo: f64,
     w_hi: f64,
-    /// Width of the control volume along the tangential axis.
-    t_width: f64,
-    /// The two corners bounding the face along the tangential axis.
-    corners: [usize; 2],
+    /// The tangential axes: one on a flat z, two on a 3-D grid.
+    tangents: [Option<Tangent>; 2],
 }
 
 impl Discretisation {
@@ -289,7 +360,7 @@ impl Discretisation {
         numerics: &Numerics,
     ) -> Self {
         let layout = Layout::new(&grid);
-        let p_ref_cell = (0, grid.ny() - 1);
+        let p_ref_cell = (0, grid.ny() - 1, 0);
         Discretisation {
             ghost_pressure: numerics.ghost_pressure_factor * closures.p_min,
             upwind_width: numerics.upwind_width,
@@ -298,6 +369,7 @@ impl Discretisation {
             dry_time: numerics.dry_time,
             dilute_phi: numerics.dilute_phi,
             flat_x: grid.is_column(),
+            flat_z: grid.is_flat_z(),
             grid,
             layout,
             closures,
@@ -308,45 +380,90 @@ impl Discretisation {
     }
 
     #[inline]
+    fn axis(&self, d: Dir) -> &Axis {
+        match d {
+            Dir::X => &self.grid.x,
+            Dir::Y => &self.grid.y,
+            Dir::Z => &self.grid.z,
+        }
+    }
+
+    #[inline]
     fn cx(&self) -> usize {
         self.grid.x.face_count()
     }
 
     #[inline]
-    fn corner_index(&self, f: usize, g: usize) -> usize {
-        g * self.cx() + (f % self.cx())
+    fn cz(&self) -> usize {
+        self.grid.z.face_count()
+    }
+
+    /// Index of the edge (`fa`, `fb`, `n`) of family `pair`.
+    #[inline]
+    fn edge_index(&self, pair: Pair, fa: usize, fb: usize, n: usize) -> usize {
+        match pair {
+            Pair::Xy => (fb * self.grid.nz() + n) * self.cx() + fa % self.cx(),
+            Pair::Xz => (n * self.cz() + fb % self.cz()) * self.cx() + fa % self.cx(),
+            Pair::Yz => (fa * self.cz() + fb % self.cz()) * self.grid.nx() + n,
+        }
+    }
+
+    /// The corner (x-face f, y-face g) of z-layer k: an edge of [`Pair::Xy`].
+    #[inline]
+    fn corner_index(&self, f: usize, g: usize, k: usize) -> usize {
+        self.edge_index(Pair::Xy, f, g, k)
+    }
+
+    /// The cell of column c in row j.
+    #[inline]
+    fn cell_of(&self, c: usize, j: usize) -> Cell {
+        if self.flat_z {
+            (c, j, 0)
+        } else {
+            self.layout.cell(c, j)
+        }
     }
 
     #[inline]
-    fn cell_index(&self, i: usize, j: usize) -> usize {
-        j * self.grid.nx() + i
+    fn cell_index(&self, (i, j, k): Cell) -> usize {
+        (j * self.grid.nz() + k) * self.grid.nx() + i
     }
 
-    /// u_x of `phase` (0 solid, 1 fluid) on x-face f of row j.
-    #[inline]
-    fn u(&self, x: At<'_>, f: usize, j: usize, phase: usize) -> Lin<1> {
+    /// u_x of `phase` (0 solid, 1 fluid) on x-face f of row j, layer k.
+    #[inline(always)]
+    fn u(&self, x: At<'_>, f: usize, j: usize, k: usize, phase: usize) -> Lin<1> {
         if self.grid.x.is_wall(f) {
             Lin::cst(0.0)
         } else {
-            let k = self.layout.idx(f % self.grid.nx(), j, US + phase);
-            self.unknown(x, k)
+            let c = (f % self.grid.nx(), j, k);
+            self.unknown(x, self.layout.idx_at(c, US + phase))
         }
     }
 
-    /// u_y of `phase` on y-face g of column i.
-    #[inline]
-    fn v(&self, x: At<'_>, i: usize, g: usize, phase: usize) -> Lin<1> {
+    /// u_y of `phase` on y-face g of column i, layer k.
+    #[inline(always)]
+    fn v(&self, x: At<'_>, i: usize, g: usize, k: usize, phase: usize) -> Lin<1> {
         if self.grid.y.is_wall(g) {
             Lin::cst(0.0)
         } else {
-            let k = self.layout.idx(i, g - 1, VS + phase);
-            self.unknown(x, k)
+            self.unknown(x, self.layout.idx_at((i, g - 1, k), VS + phase))
+        }
+    }
+
+    /// u_z of `phase` on z-face e of column i, row j (zero on a flat z).
+    #[inline(always)]
+    fn w(&self, x: At<'_>, i: usize, j: usize, e: usize, phase: usize) -> Lin<1> {
+        if self.flat_z || self.grid.z.is_wall(e) {
+            Lin::cst(0.0)
+        } else {
+            let c = (i, j, e % self.grid.nz());
+            self.unknown(x, self.layout.idx_at(c, WS + phase))
         }
     }
 
     #[inline]
-    fn cell_var(&self, x: At<'_>, (i, j): (usize, usize), var: usize) -> Lin<1> {
-        self.unknown(x, self.layout.idx(i, j, var))
+    fn cell_var(&self, x: At<'_>, c: Cell, var: usize) -> Lin<1> {
+        self.unknown(x, self.layout.idx_at(c, var))
     }
 
     /// Unknown `k` as a `Lin`: with its unit derivative, or as a constant in
@@ -362,30 +479,28 @@ impl Discretisation {
     }
 
     /// The cell beyond `c` along `dir` in direction `step` (±1), if any.
-    fn beyond(&self, dir: Dir, (i, j): (usize, usize), step: isize) -> Option<(usize, usize)> {
+    #[inline]
+    fn beyond(&self, dir: Dir, (i, j, k): Cell, step: isize) -> Option<Cell> {
+        // The place `at` + step on an axis of `n` cells.
+        let along = |at: usize, n: usize, periodic: bool| {
+            let (n, m) = (n as isize, at as isize + step);
+            if periodic {
+                Some(m.rem_euclid(n) as usize)
+            } else if (0..n).contains(&m) {
+                Some(m as usize)
+            } else {
+                None
+            }
+        };
         match dir {
-            Dir::X => {
-                let n = self.grid.nx() as isize;
-                let k = i as isize + step;
-                if self.grid.x.periodic() {
-                    Some((k.rem_euclid(n) as usize, j))
-                } else if (0..n).contains(&k) {
-                    Some((k as usize, j))
-                } else {
-                    None
-                }
-            }
-            Dir::Y => {
-                let k = j as isize + step;
-                (0..self.grid.ny() as isize)
-                    .contains(&k)
-                    .then_some((i, k as usize))
-            }
+            Dir::X => along(i, self.grid.nx(), self.grid.x.periodic()).map(|m| (m, j, k)),
+            Dir::Y => along(j, self.grid.ny(), false).map(|m| (i, m, k)),
+            Dir::Z => along(k, self.grid.nz(), self.grid.z.periodic()).map(|m| (i, j, m)),
         }
     }
 
     /// Particle pressure P = max(p_c(φ, φ_pl) + p_ss, P_min) of a cell.
-    fn particle_pressure(&self, x: At<'_>, c: (usize, usize)) -> Lin<4> {
+    fn particle_pressure(&self, x: At<'_>, c: Cell) -> Lin<4> {
         let phi = self.cell_var(x, c, PHI);
         let phi_pl = self.cell_var(x, c, PHI_PL);
         let p_ss = self.cell_var(x, c, P_SS);
@@ -402,13 +517,13 @@ impl Discretisation {
         }
     }
 
-    /// ‖D‖ from strain components, into `out`.
-    fn strain_norm<const A: usize, const B: usize, const C: usize>(
+    /// ‖D‖ from the strain components of a flat z, into `out`.
+    fn strain_norm<const A: usize, const B: usize, const C: usize, const N: usize>(
         &self,
         dxx: &Lin<A>,
         dyy: &Lin<B>,
         dxy: &Lin<C>,
-        out: &mut Lin<24>,
+        out: &mut Lin<N>,
     ) {
         let n = strain::norm(self.closures.strain_rate, dxx.v, dyy.v, dxy.v);
         out.reset(n.value)
@@ -417,6 +532,31 @@ impl Discretisation {
             .grad(n.d[2], dxy);
     }
 
+    /// ‖D‖ from the six strain components (D_xx, D_yy, D_zz) and (D_xy,
+    /// D_xz, D_yz), into `out`.
+    fn strain_norm_3d<const A: usize, const B: usize, const N: usize>(
+        &self,
+        normal: [&Lin<A>; 3],
+        shear: [&Lin<B>; 3],
+        out: &mut Lin<N>,
+    ) {
+        let c = [
+            normal[0].v,
+            normal[1].v,
+            normal[2].v,
+            shear[0].v,
+            shear[1].v,
+            shear[2].v,
+        ];
+        let n = strain::norm_3d(self.closures.strain_rate, c);
+        out.reset(n.value);
+        for (k, q) in normal.iter().enumerate() {
+            out.grad(n.d[k], *q);
+        }
+        for (k, q) in shear.iter().enumerate() {
+            out.grad(n.d[3 + k], *q);
+        }
+    }
     /// Solid viscosity ρs ν^s as a Lin of (‖D‖, P), or the frozen value,
     /// into `out`.
     fn solid_viscosity<const A: usize, const B: usize, const N: usize>(
@@ -461,7 +601,7 @@ impl Discretisation {
     }
 
     /// The particle pressure P and the solid strain-rate norm ‖D^s‖ at the
-    /// cell centres of state `x` (indexed j nx + i) in the rows of cells
+    /// cell centres of state `x` (indexed (j nz + k) nx + i) in the rows of cells
     /// `rows` (NaN elsewhere), computed by the same operators as the
     /// residual, so that diagnostics agree with the solver at walls and on
     /// graded grids.
@@ -476,7 +616,7 @@ impl Discretisation {
             values_only: true,
         };
         self.prepare(at, ws, rows.clone(), false);
-        let nx = self.grid.nx();
+        let nx = self.layout.columns();
         let mut f = CellFields {
             p: vec![f64::NAN; ws.cells.len()],
             strain: vec![f64::NAN; ws.cells.len()],
@@ -503,88 +643,197 @@ impl Discretisation {
             .grad(eta.d_p, p);
     }
 
-    /// Interpolates a cell quantity to corner (f, g) with the axes' weights.
-    fn corner_interp<const N: usize, const M: usize>(
+    /// Interpolates a cell quantity to the edge `(fa, fb, n)` of family
+    /// `pair` with the axes' weights.
+    fn edge_interp<const N: usize, const M: usize>(
         &self,
-        f: usize,
-        g: usize,
-        get: impl Fn((usize, usize)) -> Lin<M>,
+        pair: Pair,
+        (fa, fb, n): (usize, usize, usize),
+        get: impl Fn(Cell) -> Lin<M>,
         out: &mut Lin<N>,
     ) {
-        let (xl, xh) = self.grid.x.neighbours(f);
-        let (wxl, wxh) = self.grid.x.interp_weights(f);
-        let (yl, yh) = self.grid.y.neighbours(g);
-        let (wyl, wyh) = self.grid.y.interp_weights(g);
+        let (a, b) = pair.axes();
+        let (al, ah) = self.axis(a).neighbours(fa);
+        let (wal, wah) = self.axis(a).interp_weights(fa);
+        let (bl, bh) = self.axis(b).neighbours(fb);
+        let (wbl, wbh) = self.axis(b).interp_weights(fb);
         out.reset(0.0);
         // In a flat x both x-neighbours are the one cell.
-        let xs = if self.flat_x {
-            [(xl, 1.0), (None, 0.0)]
+        let first = if a == Dir::X && self.flat_x {
+            [(al, 1.0), (None, 0.0)]
         } else {
-            [(xl, wxl), (xh, wxh)]
+            [(al, wal), (ah, wah)]
         };
-        for (ci, wx) in xs {
-            for (cj, wy) in [(yl, wyl), (yh, wyh)] {
-                if let (Some(i), Some(j)) = (ci, cj) {
-                    let w = wx * wy;
+        for (ca, wa) in first {
+            for (cb, wb) in [(bl, wbl), (bh, wbh)] {
+                if let (Some(ia), Some(ib)) = (ca, cb) {
+                    let w = wa * wb;
                     if w != 0.0 {
-                        out.add(w, &get((i, j)));
+                        out.add(w, &get(pair.cell(ia, ib, n)));
                     }
                 }
             }
         }
     }
 
-    /// Computes the cell and corner quantities of `ws` at state `x`, in the
+    /// The solid D_q of the edges of family `q` (quantities `edges`)
+    /// averaged onto `place` (a cell or an edge of another family), axis
+    /// by axis: where both sit on faces or both in cells, the same one;
+    /// where `place` is on a face and the family in cells, the cells
+    /// either side weighted as [`Axis::interp_weights`] weighs them; where
+    /// `place` is in a cell and the family on faces, the two faces of the
+    /// cell, ½ each. A 3-D grid only.
+    fn shear_at(&self, edges: &[EdgeQ], q: Pair, place: &Place) -> Lin<16> {
+        let (qa, qb) = q.axes();
+        let on_q = |d: Dir| d == qa || d == qb;
+        let candidates = DIRS.map(|d| {
+            let (at, face) = (place.pos[d as usize], place.face[d as usize]);
+            match (face, on_q(d)) {
+                // The same face, or the same cell (a cell's place on the
+                // family's third axis).
+                (true, true) | (false, false) => [(Some(at), 1.0), (None, 0.0)],
+                (true, false) => {
+                    let (lo, hi) = self.axis(d).neighbours(at);
+                    let (wl, wh) = self.axis(d).interp_weights(at);
+                    [(lo, wl), (hi, wh)]
+                }
+                (false, true) => [(Some(at), 0.5), (Some(at + 1), 0.5)],
+            }
+        });
+        let mut out = Lin::cst(0.0);
+        for (cx, wx) in candidates[0] {
+            for (cy, wy) in candidates[1] {
+                for (cz, wz) in candidates[2] {
+                    if let (Some(i), Some(j), Some(k)) = (cx, cy, cz) {
+                        let w = wx * wy * wz;
+                        if w != 0.0 {
+                            let pos = [i, j, k];
+                            let third = DIRS
+                                .into_iter()
+                                .find(|&d| !on_q(d))
+                                .expect("a pair leaves one axis");
+                            let e = self.edge_index(
+                                q,
+                                pos[qa as usize],
+                                pos[qb as usize],
+                                pos[third as usize],
+                            );
+                            out.add(w, &edges[e].d[0]);
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The edge of family `pair` at place `m` of row `r` of its
+    /// [`Workspace`] vector, as (fa, fb, n).
+    fn edge_at(&self, pair: Pair, m: usize, r: usize) -> (usize, usize, usize) {
+        match pair {
+            Pair::Xy => (m % self.cx(), r, m / self.cx()),
+            Pair::Xz => (m % self.cx(), m / self.cx(), r),
+            Pair::Yz => (r, m / self.grid.nx(), m % self.grid.nx()),
+        }
+    }
+
+    /// Computes the cell and edge quantities of `ws` at state `x`, in the
     /// rows of cells `rows` (all of them in a full assembly) and the halo
     /// of [`HALO`] rows around them, row by row on several threads if `par`.
     fn prepare(&self, x: At<'_>, ws: &mut Workspace, rows: Range<usize>, par: bool) {
-        let (nx, ny, cx) = (self.grid.nx(), self.grid.ny(), self.cx());
+        let (nx, ny, nz) = (self.grid.nx(), self.grid.ny(), self.grid.nz());
+        let columns = self.layout.columns();
         let around = |h: usize, extra: usize| {
             rows.start.saturating_sub(h)..(rows.end + h + extra).min(ny + extra)
         };
         let recording = std::mem::take(&mut ws.recording);
         let Workspace {
             cells,
-            corners,
+            edges,
             frozen_cells,
-            frozen_corners,
+            frozen_edges,
             ..
         } = ws;
         let (cell_rows, corner_rows) = (around(HALO, 0), around(HALO, 1));
-        let in_cells = cell_rows.start * nx..cell_rows.end * nx;
-        let in_corners = corner_rows.start * cx..corner_rows.end * cx;
-        let (cell_rows, corner_rows) = ((nx, cell_rows.start), (cx, corner_rows.start));
+        let in_cells = cell_rows.start * columns..cell_rows.end * columns;
+        // Items per row of each family, and the rows: corners and (y, z)
+        // edges on y-faces, (x, z) edges in rows of cells.
+        let per_row = [self.cx() * nz, self.cx() * self.cz(), nx * self.cz()];
+        let family_rows = [corner_rows.clone(), cell_rows.clone(), corner_rows];
+        let families: &[Pair] = if self.flat_z {
+            &[Pair::Xy]
+        } else {
+            &[Pair::Xy, Pair::Xz, Pair::Yz]
+        };
         // Particle pressure and normal strain rates.
         for_each_item(
             &mut cells[in_cells.clone()],
             &mut frozen_cells[in_cells.clone()],
-            cell_rows,
+            (columns, cell_rows.start),
             par,
-            |(i, j), q, _| self.cell_rates(x, q, i, j),
+            |(c, j), q, _| self.cell_rates(x, q, self.cell_of(c, j)),
         );
-        // Corners: shear rates and viscosities.
+        // Edges: shear rates (and on a flat z the viscosities, which need
+        // no other family).
         let cells_now: &[CellQ] = cells;
-        for_each_item(
-            &mut corners[in_corners.clone()],
-            &mut frozen_corners[in_corners],
-            corner_rows,
-            par,
-            |(f, g), q, frozen| self.corner(x, cells_now, f, g, q, frozen, recording),
-        );
+        for &pair in families {
+            let p = pair as usize;
+            let (len, range) = (per_row[p], &family_rows[p]);
+            let span = range.start * len..range.end * len;
+            for_each_item(
+                &mut edges[p][span.clone()],
+                &mut frozen_edges[p][span],
+                (len, range.start),
+                par,
+                |(m, r), q, frozen| {
+                    let at = self.edge_at(pair, m, r);
+                    self.edge_rates(x, pair, at, q);
+                    if self.flat_z {
+                        self.corner_viscosity(x, cells_now, at, q, frozen, recording);
+                    }
+                },
+            );
+        }
+        // On a 3-D grid the edges' viscosities, which read the shear rates
+        // of the other two families.
+        if !self.flat_z {
+            for &pair in families {
+                let p = pair as usize;
+                let (len, range) = (per_row[p], &family_rows[p]);
+                let span = range.start * len..range.end * len;
+                let mut own = std::mem::take(&mut edges[p]);
+                let others: &[Vec<EdgeQ>; 3] = edges;
+                for_each_item(
+                    &mut own[span.clone()],
+                    &mut frozen_edges[p][span],
+                    (len, range.start),
+                    par,
+                    |(m, r), q, frozen| {
+                        let at = self.edge_at(pair, m, r);
+                        self.edge_viscosity(x, cells_now, others, pair, at, q, frozen, recording);
+                    },
+                );
+                edges[p] = own;
+            }
+        }
         // Cells: strain-rate norm, viscosities and deviatoric rates.
-        let corners_now: &[CornerQ] = corners;
+        let edges_now: &[Vec<EdgeQ>; 3] = edges;
         for_each_item(
             &mut cells[in_cells.clone()],
             &mut frozen_cells[in_cells],
-            cell_rows,
+            (columns, cell_rows.start),
             par,
-            |c, q, frozen| self.cell_stress(x, corners_now, q, frozen, recording, c),
+            |(c, j), q, frozen| {
+                let cell = self.cell_of(c, j);
+                self.cell_stress(x, edges_now, q, frozen, recording, cell)
+            },
         );
     }
 
-    /// Particle pressure and normal strain rates of cell (i, j) into `q`.
-    fn cell_rates(&self, x: At<'_>, q: &mut CellQ, i: usize, j: usize) {
-        q.p = self.particle_pressure(x, (i, j));
+    /// Particle pressure and normal strain rates of cell c into `q`.
+    fn cell_rates(&self, x: At<'_>, q: &mut CellQ, c: Cell) {
+        let (i, j, k) = c;
+        q.p = self.particle_pressure(x, c);
         let dx = self.grid.x.width(i);
         let dy = self.grid.y.width(j);
         for ph in 0..2 {
@@ -592,157 +841,340 @@ impl Discretisation {
                 q.dxx[ph].reset(0.0);
             } else {
                 q.dxx[ph].set_comb(&[
-                    (1.0 / dx, &self.u(x, i + 1, j, ph)),
-                    (-1.0 / dx, &self.u(x, i, j, ph)),
+                    (1.0 / dx, &self.u(x, i + 1, j, k, ph)),
+                    (-1.0 / dx, &self.u(x, i, j, k, ph)),
                 ]);
             }
             q.dyy[ph].set_comb(&[
-                (1.0 / dy, &self.v(x, i, j + 1, ph)),
-                (-1.0 / dy, &self.v(x, i, j, ph)),
+                (1.0 / dy, &self.v(x, i, j + 1, k, ph)),
+                (-1.0 / dy, &self.v(x, i, j, k, ph)),
             ]);
+            if !self.flat_z {
+                let dz = self.grid.z.width(k);
+                q.dzz[ph].set_comb(&[
+                    (1.0 / dz, &self.w(x, i, j, k + 1, ph)),
+                    (-1.0 / dz, &self.w(x, i, j, k, ph)),
+                ]);
+            }
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn corner(
+    /// Shear rates of the edge `(fa, fb, n)` of family `pair` into `out`:
+    /// ∂u_a/∂b from u_a either side of face fb, ∂u_b/∂a from u_b either
+    /// side of face fa (zero beyond a wall: no slip).
+    fn edge_rates(
+        &self,
+        x: At<'_>,
+        pair: Pair,
+        (fa, fb, n): (usize, usize, usize),
+        out: &mut EdgeQ,
+    ) {
+        match pair {
+            Pair::Xy => self.shear_rates(
+                pair,
+                (fa, fb),
+                out,
+                |ph, cb| self.u(x, fa, cb, n, ph),
+                |ph, ca| self.v(x, ca, fb, n, ph),
+            ),
+            Pair::Xz => self.shear_rates(
+                pair,
+                (fa, fb),
+                out,
+                |ph, cb| self.u(x, fa, n, cb, ph),
+                |ph, ca| self.w(x, ca, n, fb, ph),
+            ),
+            Pair::Yz => self.shear_rates(
+                pair,
+                (fa, fb),
+                out,
+                |ph, cb| self.v(x, n, fa, cb, ph),
+                |ph, ca| self.w(x, n, ca, fb, ph),
+            ),
+        }
+    }
+
+    /// [`Discretisation::edge_rates`] with `along(phase, cb)`, u_a on face
+    /// fa of cell cb along b, and `across(phase, ca)`, u_b on face fb of
+    /// cell ca along a.
+    #[inline(always)]
+    fn shear_rates(
+        &self,
+        pair: Pair,
+        (fa, fb): (usize, usize),
+        out: &mut EdgeQ,
+        along: impl Fn(usize, usize) -> Lin<1>,
+        across: impl Fn(usize, usize) -> Lin<1>,
+    ) {
+        let (a, b) = pair.axes();
+        let hb = self.axis(b).centre_distance(fb);
+        let ha = self.axis(a).centre_distance(fa);
+        let (bl, bh) = self.axis(b).neighbours(fb);
+        let (al, ah) = self.axis(a).neighbours(fa);
+        let EdgeQ { da, db, d, .. } = out;
+        let zero = Lin::cst(0.0);
+        for ph in 0..2 {
+            let below = bl.map_or(zero, |cb| along(ph, cb));
+            let above = bh.map_or(zero, |cb| along(ph, cb));
+            da[ph].set_comb(&[(1.0 / hb, &above), (-1.0 / hb, &below)]);
+            if a == Dir::X && self.flat_x {
+                db[ph].reset(0.0);
+            } else {
+                let left = al.map_or(zero, |ca| across(ph, ca));
+                let right = ah.map_or(zero, |ca| across(ph, ca));
+                db[ph].set_comb(&[(1.0 / ha, &right), (-1.0 / ha, &left)]);
+            }
+            d[ph].set_comb(&[(0.5, &da[ph]), (0.5, &db[ph])]);
+        }
+    }
+
+    /// Viscosities of the corner `at` of a flat z, from its own D_xy and the
+    /// cells' normal rates, pressure and content interpolated to it.
+    fn corner_viscosity(
         &self,
         x: At<'_>,
         cells: &[CellQ],
-        f: usize,
-        g: usize,
-        out: &mut CornerQ,
+        at: (usize, usize, usize),
+        out: &mut EdgeQ,
         frozen: &mut Option<f64>,
         recording: bool,
     ) {
-        let hy = self.grid.y.centre_distance(g);
-        let hx = self.grid.x.centre_distance(f);
-        let (yl, yh) = self.grid.y.neighbours(g);
-        let (xl, xh) = self.grid.x.neighbours(f);
-        let CornerQ {
-            dudy,
-            dvdx,
-            dxy,
-            visc,
-        } = out;
-        for ph in 0..2 {
-            let below = yl.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
-            let above = yh.map_or(Lin::cst(0.0), |j| self.u(x, f, j, ph));
-            dudy[ph].set_comb(&[(1.0 / hy, &above), (-1.0 / hy, &below)]);
-            if self.flat_x {
-                dvdx[ph].reset(0.0);
-            } else {
-                let left = xl.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
-                let right = xh.map_or(Lin::cst(0.0), |i| self.v(x, i, g, ph));
-                dvdx[ph].set_comb(&[(1.0 / hx, &right), (-1.0 / hx, &left)]);
-            }
-            dxy[ph].set_comb(&[(0.5, &dudy[ph]), (0.5, &dvdx[ph])]);
-        }
-        let at = |c: (usize, usize)| &cells[self.cell_index(c.0, c.1)];
+        let cell = |c: Cell| &cells[self.cell_index(c)];
         let (mut dxx, mut dyy) = (Lin::<8>::cst(0.0), Lin::<8>::cst(0.0));
         let (mut p, mut phi) = (Lin::<16>::cst(0.0), Lin::<4>::cst(0.0));
-        self.corner_interp(f, g, |c| at(c).dxx[0], &mut dxx);
-        self.corner_interp(f, g, |c| at(c).dyy[0], &mut dyy);
-        self.corner_interp(f, g, |c| at(c).p, &mut p);
-        self.corner_interp(f, g, |c| self.cell_var(x, c, PHI), &mut phi);
-        let mut strain = Lin::cst(0.0);
-        self.strain_norm(&dxx, &dyy, &dxy[0], &mut strain);
-        self.solid_viscosity(&strain, &p, frozen, recording, &mut visc[0]);
-        self.fluid_viscosity(&phi, &strain, &p, &mut visc[1]);
+        self.edge_interp(Pair::Xy, at, |c| cell(c).dxx[0], &mut dxx);
+        self.edge_interp(Pair::Xy, at, |c| cell(c).dyy[0], &mut dyy);
+        self.edge_interp(Pair::Xy, at, |c| cell(c).p, &mut p);
+        self.edge_interp(Pair::Xy, at, |c| self.cell_var(x, c, PHI), &mut phi);
+        let mut strain = Lin::<24>::cst(0.0);
+        self.strain_norm(&dxx, &dyy, &out.d[0], &mut strain);
+        self.solid_viscosity(&strain, &p, frozen, recording, &mut out.visc[0]);
+        self.fluid_viscosity(&phi, &strain, &p, &mut out.visc[1]);
     }
 
-    /// ‖D^s‖ and the normal stresses of cell (i, j) into `q`, from the
-    /// corners around it.
+    /// Viscosities of the edge `at` of family `pair` on a 3-D grid: the
+    /// strain-rate norm from its own D_ab, the other two shear components
+    /// averaged from their families' edges ([`Discretisation::shear_at`])
+    /// and the cells' normal rates interpolated to it.
+    #[allow(clippy::too_many_arguments)]
+    fn edge_viscosity(
+        &self,
+        x: At<'_>,
+        cells: &[CellQ],
+        edges: &[Vec<EdgeQ>; 3],
+        pair: Pair,
+        at: (usize, usize, usize),
+        out: &mut EdgeQ,
+        frozen: &mut Option<f64>,
+        recording: bool,
+    ) {
+        let cell = |c: Cell| &cells[self.cell_index(c)];
+        let mut normal = [Lin::<8>::cst(0.0); 3];
+        self.edge_interp(pair, at, |c| cell(c).dxx[0], &mut normal[0]);
+        self.edge_interp(pair, at, |c| cell(c).dyy[0], &mut normal[1]);
+        self.edge_interp(pair, at, |c| cell(c).dzz[0], &mut normal[2]);
+        let (mut p, mut phi) = (Lin::<16>::cst(0.0), Lin::<4>::cst(0.0));
+        self.edge_interp(pair, at, |c| cell(c).p, &mut p);
+        self.edge_interp(pair, at, |c| self.cell_var(x, c, PHI), &mut phi);
+        let place = Place::edge(pair, at);
+        let mut shear = [Lin::<16>::cst(0.0); 3];
+        for q in [Pair::Xy, Pair::Xz, Pair::Yz] {
+            shear[q as usize] = if q == pair {
+                Lin::comb(&[(1.0, &out.d[0])])
+            } else {
+                self.shear_at(&edges[q as usize], q, &place)
+            };
+        }
+        let mut strain = Lin::<64>::cst(0.0);
+        self.strain_norm_3d(
+            [&normal[0], &normal[1], &normal[2]],
+            [&shear[0], &shear[1], &shear[2]],
+            &mut strain,
+        );
+        self.solid_viscosity(&strain, &p, frozen, recording, &mut out.visc[0]);
+        self.fluid_viscosity(&phi, &strain, &p, &mut out.visc[1]);
+    }
+
+    /// ‖D^s‖ and the normal stresses of cell c into `q`, from the edges
+    /// around it.
     fn cell_stress(
         &self,
         x: At<'_>,
-        corners: &[CornerQ],
+        edges: &[Vec<EdgeQ>; 3],
         q: &mut CellQ,
         frozen: &mut Option<f64>,
         recording: bool,
-        (i, j): (usize, usize),
+        c: Cell,
     ) {
-        let nx = self.grid.nx();
-        let ip = if self.grid.x.periodic() {
-            (i + 1) % nx
-        } else {
-            i + 1
-        };
-        let cs = [
-            self.corner_index(i, j),
-            self.corner_index(ip, j),
-            self.corner_index(i, j + 1),
-            self.corner_index(ip, j + 1),
-        ];
-        // In a flat x the left and right corners are the same ones.
-        let (cs, w) = if self.flat_x {
-            (&[cs[0], cs[2]][..], 0.25)
-        } else {
-            (&cs[..], 0.125)
-        };
-        let mut dxy = [Lin::<16>::cst(0.0); 2];
-        for &c in cs {
-            let corner = &corners[c];
-            for ph in 0..2 {
-                dxy[ph].add(w, &corner.dudy[ph]).add(w, &corner.dvdx[ph]);
+        let (i, j, k) = c;
+        if self.flat_z {
+            let corners = &edges[Pair::Xy as usize];
+            let cs = [
+                self.corner_index(i, j, k),
+                self.corner_index(i + 1, j, k),
+                self.corner_index(i, j + 1, k),
+                self.corner_index(i + 1, j + 1, k),
+            ];
+            // In a flat x the left and right corners are the same ones.
+            let (cs, w) = if self.flat_x {
+                (&[cs[0], cs[2]][..], 0.25)
+            } else {
+                (&cs[..], 0.125)
+            };
+            let mut dxy = Lin::<16>::cst(0.0);
+            for &e in cs {
+                dxy.add(w, &corners[e].da[0]).add(w, &corners[e].db[0]);
             }
+            self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy, &mut q.strain);
+        } else {
+            let place = Place::cell(c);
+            let shear = [Pair::Xy, Pair::Xz, Pair::Yz]
+                .map(|p| self.shear_at(&edges[p as usize], p, &place));
+            self.strain_norm_3d(
+                [&q.dxx[0], &q.dyy[0], &q.dzz[0]],
+                [&shear[0], &shear[1], &shear[2]],
+                &mut q.strain,
+            );
         }
-        self.strain_norm(&q.dxx[0], &q.dyy[0], &dxy[0], &mut q.strain);
         self.solid_viscosity(&q.strain, &q.p, frozen, recording, &mut q.visc[0]);
-        let phi = self.cell_var(x, (i, j), PHI);
+        let phi = self.cell_var(x, c, PHI);
         self.fluid_viscosity(&phi, &q.strain, &q.p, &mut q.visc[1]);
         for ph in 0..2 {
-            for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
-                q.dev[ph][n].set_comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
+            if self.flat_z {
+                for (n, k) in [strain::DEV_XX, strain::DEV_YY].into_iter().enumerate() {
+                    q.dev[ph][n].set_comb(&[(k[0], &q.dxx[ph]), (k[1], &q.dyy[ph])]);
+                }
+            } else {
+                for (n, k) in strain::DEV_3D.into_iter().enumerate() {
+                    q.dev[ph][n].set_comb(&[
+                        (k[0], &q.dxx[ph]),
+                        (k[1], &q.dyy[ph]),
+                        (k[2], &q.dzz[ph]),
+                    ]);
+                }
             }
         }
     }
-
-    /// Face geometry of x-face f in row j.
-    fn x_face(&self, f: usize, j: usize) -> Face {
+    /// Face geometry of x-face f in row j, layer k.
+    #[inline]
+    fn x_face<const D3: bool>(&self, f: usize, j: usize, k: usize) -> Face {
         let (lo, hi) = self.grid.x.neighbours(f);
         let (lo, hi) = (lo.expect("interior face"), hi.expect("interior face"));
+        let y = Tangent {
+            dir: Dir::Y,
+            width: self.grid.y.width(j),
+            pair: Pair::Xy,
+            edges: [self.corner_index(f, j, k), self.corner_index(f, j + 1, k)],
+            normal_first: true,
+        };
+        let z = D3.then(|| Tangent {
+            dir: Dir::Z,
+            width: self.grid.z.width(k),
+            pair: Pair::Xz,
+            edges: [
+                self.edge_index(Pair::Xz, f, k, j),
+                self.edge_index(Pair::Xz, f, k + 1, j),
+            ],
+            normal_first: true,
+        });
         Face {
             dir: Dir::X,
-            slot: self.layout.idx(f % self.grid.nx(), j, US),
-            lo: (lo, j),
-            hi: (hi, j),
+            slot: self.layout.idx_at((f % self.grid.nx(), j, k), US),
+            lo: (lo, j, k),
+            hi: (hi, j, k),
             h: self.grid.x.centre_distance(f),
             w_lo: self.grid.x.width(lo),
             w_hi: self.grid.x.width(hi),
-            t_width: self.grid.y.width(j),
-            corners: [self.corner_index(f, j), self.corner_index(f, j + 1)],
+            tangents: [Some(y), z],
         }
     }
 
-    /// Face geometry of y-face g in column i.
-    fn y_face(&self, i: usize, g: usize) -> Face {
-        let nx = self.grid.nx();
-        let ip = if self.grid.x.periodic() {
-            (i + 1) % nx
-        } else {
-            i + 1
+    /// Face geometry of y-face g in column i, layer k.
+    #[inline]
+    fn y_face<const D3: bool>(&self, i: usize, g: usize, k: usize) -> Face {
+        let x = Tangent {
+            dir: Dir::X,
+            width: self.grid.x.width(i),
+            pair: Pair::Xy,
+            edges: [self.corner_index(i, g, k), self.corner_index(i + 1, g, k)],
+            normal_first: false,
         };
+        let z = D3.then(|| Tangent {
+            dir: Dir::Z,
+            width: self.grid.z.width(k),
+            pair: Pair::Yz,
+            edges: [
+                self.edge_index(Pair::Yz, g, k, i),
+                self.edge_index(Pair::Yz, g, k + 1, i),
+            ],
+            normal_first: true,
+        });
         Face {
             dir: Dir::Y,
-            slot: self.layout.idx(i, g - 1, VS),
-            lo: (i, g - 1),
-            hi: (i, g),
+            slot: self.layout.idx_at((i, g - 1, k), VS),
+            lo: (i, g - 1, k),
+            hi: (i, g, k),
             h: self.grid.y.centre_distance(g),
             w_lo: self.grid.y.width(g - 1),
             w_hi: self.grid.y.width(g),
-            t_width: self.grid.x.width(i),
-            corners: [self.corner_index(i, g), self.corner_index(ip, g)],
+            tangents: [Some(x), z],
+        }
+    }
+
+    /// Face geometry of z-face e in column i, row j (a 3-D grid).
+    #[inline]
+    fn z_face(&self, i: usize, j: usize, e: usize) -> Face {
+        let (lo, hi) = self.grid.z.neighbours(e);
+        let (lo, hi) = (lo.expect("interior face"), hi.expect("interior face"));
+        let x = Tangent {
+            dir: Dir::X,
+            width: self.grid.x.width(i),
+            pair: Pair::Xz,
+            edges: [
+                self.edge_index(Pair::Xz, i, e, j),
+                self.edge_index(Pair::Xz, i + 1, e, j),
+            ],
+            normal_first: false,
+        };
+        let y = Tangent {
+            dir: Dir::Y,
+            width: self.grid.y.width(j),
+            pair: Pair::Yz,
+            edges: [
+                self.edge_index(Pair::Yz, j, e, i),
+                self.edge_index(Pair::Yz, j + 1, e, i),
+            ],
+            normal_first: false,
+        };
+        Face {
+            dir: Dir::Z,
+            slot: self.layout.idx_at((i, j, e % self.grid.nz()), WS),
+            lo: (i, j, lo),
+            hi: (i, j, hi),
+            h: self.grid.z.centre_distance(e),
+            w_lo: self.grid.z.width(lo),
+            w_hi: self.grid.z.width(hi),
+            tangents: [Some(x), Some(y)],
+        }
+    }
+
+    /// Gravity along `dir` (none along z).
+    fn gravity_along(&self, dir: Dir) -> f64 {
+        match dir {
+            Dir::X => self.gravity[0],
+            Dir::Y => self.gravity[1],
+            Dir::Z => 0.0,
         }
     }
 
     /// Content of a face control volume that weighs on the face, φ^w.
+    #[inline]
     fn weight_content(&self, x: At<'_>, face: &Face) -> Lin<4> {
-        let g = match face.dir {
-            Dir::X => self.gravity[0],
-            Dir::Y => self.gravity[1],
+        let g = self.gravity_along(face.dir);
+        let phi = |c: Option<Cell>| match c {
+            Some(c) => self.cell_var(x, c, PHI),
+            None => Lin::<1>::cst(0.0),
         };
-        let phi =
-            |c: Option<(usize, usize)>| c.map_or(Lin::<1>::cst(0.0), |c| self.cell_var(x, c, PHI));
         let min = |a: &Lin<1>, b: &Lin<1>| if a.v <= b.v { *a } else { *b };
         let lo = phi(Some(face.lo));
         let hi = phi(Some(face.hi));
@@ -765,39 +1197,66 @@ impl Discretisation {
         Lin::comb(&[(2.0 / (face.w_lo + face.w_hi), &w)])
     }
 
-    /// Tangential velocity of `phase` averaged onto a face (4 neighbours).
-    fn tangential_velocity(&self, x: At<'_>, face: &Face, phase: usize) -> Lin<4> {
+    /// Velocity of `phase` along the tangent `t` averaged onto a face: the
+    /// four t-faces of the cells either side of it.
+    #[inline]
+    fn tangential_velocity(&self, x: At<'_>, face: &Face, t: &Tangent, phase: usize) -> Lin<4> {
         let mut out = Lin::cst(0.0);
-        match face.dir {
-            Dir::X => {
-                // v on the y-faces j, j+1 of the cells left and right of the x-face.
-                let j = face.lo.1;
-                // In a flat x the cells left and right are the one cell.
+        let (i, j, k) = face.lo;
+        match (face.dir, t.dir) {
+            (Dir::X, Dir::Y) => {
+                // v on the y-faces j, j+1 of the cells left and right of
+                // the x-face; in a flat x they are the one cell.
                 let (cs, w) = if self.flat_x {
-                    (&[face.lo.0][..], 0.5)
+                    (&[i][..], 0.5)
                 } else {
-                    (&[face.lo.0, face.hi.0][..], 0.25)
+                    (&[i, face.hi.0][..], 0.25)
                 };
                 for &c in cs {
                     for g in [j, j + 1] {
-                        out.add(w, &self.v(x, c, g, phase));
+                        out.add(w, &self.v(x, c, g, k, phase));
                     }
                 }
             }
-            Dir::Y => {
-                let i = face.lo.0;
-                for row in [face.lo.1, face.hi.1] {
+            (Dir::Y, Dir::X) => {
+                for row in [j, face.hi.1] {
                     for f in [i, i + 1] {
-                        out.add(0.25, &self.u(x, f, row, phase));
+                        out.add(0.25, &self.u(x, f, row, k, phase));
                     }
                 }
             }
+            _ => self.tangential_velocity_3d(x, face, t, phase, &mut out),
         }
         out
     }
 
-    /// Emits the two momentum residuals of one face.
-    fn momentum<S: Sink>(
+    /// [`Discretisation::tangential_velocity`] along z, and on z-faces.
+    fn tangential_velocity_3d(
+        &self,
+        x: At<'_>,
+        face: &Face,
+        t: &Tangent,
+        phase: usize,
+        out: &mut Lin<4>,
+    ) {
+        let one = face.dir == Dir::X && self.flat_x;
+        let w = if one { 0.5 } else { 0.25 };
+        for (n, &(i, j, k)) in [face.lo, face.hi].iter().enumerate() {
+            if n == 1 && one {
+                break;
+            }
+            let (a, b) = match t.dir {
+                Dir::X => (self.u(x, i, j, k, phase), self.u(x, i + 1, j, k, phase)),
+                Dir::Y => (self.v(x, i, j, k, phase), self.v(x, i, j + 1, k, phase)),
+                Dir::Z => (self.w(x, i, j, k, phase), self.w(x, i, j, k + 1, phase)),
+            };
+            out.add(w, &a).add(w, &b);
+        }
+    }
+
+    /// Emits the two momentum residuals of one face; `D3`: the grid is 3-D
+    /// (the face has a second tangential axis).
+    fn momentum<S: Sink, const D3: bool>(
         &self,
         x: At<'_>,
         bdf: &Bdf,
@@ -808,12 +1267,10 @@ impl Discretisation {
     ) {
         let c = &self.closures;
         let m = &c.material;
-        let (n_axis, g_n) = match face.dir {
-            Dir::X => (0, self.gravity[0]),
-            Dir::Y => (1, self.gravity[1]),
-        };
-        let lo = &ws.cells[self.cell_index(face.lo.0, face.lo.1)];
-        let hi = &ws.cells[self.cell_index(face.hi.0, face.hi.1)];
+        let n_axis = face.dir as usize;
+        let g_n = self.gravity_along(face.dir);
+        let lo = &ws.cells[self.cell_index(face.lo)];
+        let hi = &ws.cells[self.cell_index(face.hi)];
         let phi_lo = self.cell_var(x, face.lo, PHI);
         let phi_hi = self.cell_var(x, face.hi, PHI);
         let phi_c: Lin<2> = Lin::comb(&[
@@ -836,13 +1293,29 @@ impl Discretisation {
         let uf = self.unknown(x, face.slot + 1);
         let slip_n: Lin<2> = Lin::comb(&[(1.0, &uf), (-1.0, &us)]);
         // Tangential velocities of both phases on the face (drag's slip,
-        // advection).
-        let tangential = [
-            self.tangential_velocity(x, face, 0),
-            self.tangential_velocity(x, face, 1),
-        ];
-        let slip_t = tangential[1].v - tangential[0].v;
-        let slip = (slip_n.v * slip_n.v + slip_t * slip_t).sqrt();
+        // advection), per tangential axis.
+        let first = face.tangents[0].expect("a face has a tangential axis");
+        let along = |t: &Tangent| {
+            [
+                self.tangential_velocity(x, face, t, 0),
+                self.tangential_velocity(x, face, t, 1),
+            ]
+        };
+        let tv_first = along(&first);
+        // The second tangential axis of a 3-D grid.
+        let second = if D3 {
+            face.tangents[1].map(|t| (t, along(&t)))
+        } else {
+            None
+        };
+        let mut slip_sq = slip_n.v * slip_n.v;
+        let slip_t = tv_first[1].v - tv_first[0].v;
+        slip_sq += slip_t * slip_t;
+        if let Some((_, tv)) = &second {
+            let slip_t = tv[1].v - tv[0].v;
+            slip_sq += slip_t * slip_t;
+        }
+        let slip = slip_sq.sqrt();
         let drag = c.drag(phi_c.v, slip);
         let mut beta = Lin::<4>::cst(drag.value + self.beta_floor);
         beta.grad(drag.d_phi, &phi_c);
@@ -854,14 +1327,18 @@ impl Discretisation {
             (-1.0 / face.h, &self.cell_var(x, face.lo, P)),
         ]);
         let dpp: Lin<8> = Lin::comb(&[(1.0 / face.h, &hi.p), (-1.0 / face.h, &lo.p)]);
-        let [c_lo, c_hi] = face.corners;
-        let (q_lo, q_hi) = (&ws.corners[c_lo], &ws.corners[c_hi]);
         // The phase fractions of the face volume. A round-off negative φ
         // (|φ| ≤ 1e-6 is accepted in empty cells) counts as zero: with
         // φ < 0 the solid inertia c0 ρs φ is negative and outweighs the drag
         // floor at small steps, and the ghost solid velocity runs away
         // (seen: |u^s| ~ 1e6 m/s above a bed settled at tol 1e-3).
         let phi_m = if phi_c.v < 0.0 { Lin::cst(0.0) } else { phi_c };
+        // In a flat x, an x-face's cells are one cell (its normal stresses
+        // cancel, ∂u/∂x = 0) and the edges either side of a face along x
+        // are one edge (its shear stresses cancel, ∂u_n/∂x = 0).
+        let flat_normal = self.flat_x && face.dir == Dir::X;
+        let flat = |t: &Tangent| self.flat_x && t.dir == Dir::X;
+        let mut accel = Lin::<24>::cst(0.0);
         for phase in 0..2 {
             let row = face.slot + phase;
             let u = if phase == 0 { &us } else { &uf };
@@ -874,49 +1351,62 @@ impl Discretisation {
             };
             let rho = if phase == 0 { m.rho_s } else { m.rho_f };
             // Acceleration: BDF time derivative plus advection.
-            let mut accel = Lin::<16>::cst(bdf.hist[row]);
-            accel.add(bdf.c0, u);
-            let (dn, dt_lo, dt_hi) = match face.dir {
-                Dir::X => (
-                    Lin::<4>::comb(&[(0.5, &lo.dxx[phase]), (0.5, &hi.dxx[phase])]),
-                    q_lo.dudy[phase],
-                    q_hi.dudy[phase],
-                ),
-                Dir::Y => (
-                    Lin::<4>::comb(&[(0.5, &lo.dyy[phase]), (0.5, &hi.dyy[phase])]),
-                    q_lo.dvdx[phase],
-                    q_hi.dvdx[phase],
-                ),
+            accel.reset(bdf.hist[row]).add(bdf.c0, u);
+            let dn = match face.dir {
+                Dir::X => Lin::<4>::comb(&[(0.5, &lo.dxx[phase]), (0.5, &hi.dxx[phase])]),
+                Dir::Y => Lin::<4>::comb(&[(0.5, &lo.dyy[phase]), (0.5, &hi.dyy[phase])]),
+                Dir::Z => Lin::<4>::comb(&[(0.5, &lo.dzz[phase]), (0.5, &hi.dzz[phase])]),
             };
-            let dt: Lin<4> = Lin::comb(&[(0.5, &dt_lo), (0.5, &dt_hi)]);
-            // In a flat x, an x-face's cells are one cell (its normal
-            // stresses cancel, ∂u/∂x = 0) and a y-face's corners are one
-            // corner (its shear stresses cancel, ∂v/∂x = 0).
-            let flat_normal = self.flat_x && face.dir == Dir::X;
-            let flat_tangential = self.flat_x && face.dir == Dir::Y;
             if !flat_normal {
                 accel.add_product(1.0, u, &dn);
             }
-            if !flat_tangential {
-                accel.add_product(1.0, &tangential[phase], &dt);
+            // u_t ∂_t u_n, ∂_t u_n from the edges either side along t.
+            let mut advect = |t: &Tangent, tv: &[Lin<4>; 2]| {
+                let edges = &ws.edges[t.pair as usize];
+                let rate = |e: usize| {
+                    if t.normal_first {
+                        &edges[e].da[phase]
+                    } else {
+                        &edges[e].db[phase]
+                    }
+                };
+                let dt: Lin<4> = Lin::comb(&[(0.5, rate(t.edges[0])), (0.5, rate(t.edges[1]))]);
+                accel.add_product(1.0, &tv[phase], &dt);
+            };
+            if !flat(&first) {
+                advect(&first, &tv_first);
+            }
+            if let Some((t, tv)) = &second
+                && !flat(t)
+            {
+                advect(t, tv);
             }
             emit_product(r, sink, row, rho, &fraction, &accel);
             // Pore pressure gradient, (φ or 1-φ) ∂_n p.
             emit_product(r, sink, row, 1.0, &fraction, &dp);
-            // Stress divergence: τ = 2 visc dev(D) at cells, 2 visc D_xy at corners.
-            // The cells (normal stress) or corners (shear stress) on either
-            // side, with their coefficients.
+            // Stress divergence: τ = 2 visc dev(D) at cells, 2 visc D_nt on
+            // edges. The cells (normal stress) or edges (shear stresses) on
+            // either side, with their coefficients.
             if !flat_normal {
                 for (cell, a) in [(hi, -2.0), (lo, 2.0)] {
                     let (visc, dev) = (&cell.visc[phase], &cell.dev[phase][n_axis]);
                     emit_product(r, sink, row, a / face.h, visc, dev);
                 }
             }
-            if !flat_tangential {
-                for (corner, a) in [(q_hi, -2.0), (q_lo, 2.0)] {
-                    let (visc, dxy) = (&corner.visc[phase], &corner.dxy[phase]);
-                    emit_product(r, sink, row, a / face.t_width, visc, dxy);
+            let mut shear = |t: &Tangent| {
+                let edges = &ws.edges[t.pair as usize];
+                for (e, a) in [(t.edges[1], -2.0), (t.edges[0], 2.0)] {
+                    let (visc, d) = (&edges[e].visc[phase], &edges[e].d[phase]);
+                    emit_product(r, sink, row, a / t.width, visc, d);
                 }
+            };
+            if !flat(&first) {
+                shear(&first);
+            }
+            if let Some((t, _)) = &second
+                && !flat(t)
+            {
+                shear(t);
             }
             let drag_sign = if phase == 0 { -1.0 } else { 1.0 };
             emit_product(r, sink, row, drag_sign, &beta, &slip_n);
@@ -975,51 +1465,47 @@ impl Discretisation {
         let mut mix = fs;
         mix.add(1.0, &ff);
         for (cell, sign) in [(face.lo, 1.0), (face.hi, -1.0)] {
-            let vol = self.grid.volume(cell.0, cell.1);
-            emit(
-                r,
-                sink,
-                self.layout.idx(cell.0, cell.1, PHI),
-                sign / vol,
-                &fs,
-            );
+            let (i, j, k) = cell;
+            let vol = self.grid.volume_at(i, j, k);
+            emit(r, sink, self.layout.idx_at(cell, PHI), sign / vol, &fs);
             if cell != self.p_ref_cell {
-                emit(
-                    r,
-                    sink,
-                    self.layout.idx(cell.0, cell.1, P),
-                    sign / vol,
-                    &mix,
-                );
+                emit(r, sink, self.layout.idx_at(cell, P), sign / vol, &mix);
             }
         }
     }
 
     /// Upwind advection u^s·∇q of φ_pl and p_ss at cell c, into `out`.
-    fn advection(&self, x: At<'_>, c: (usize, usize), out: &mut [Lin<32>; 2]) {
-        let (i, j) = c;
+    fn advection(&self, x: At<'_>, c: Cell, out: &mut [Lin<32>; 2]) {
         for o in out.iter_mut() {
             o.reset(0.0);
         }
-        // In a flat x, q has no x-gradient.
-        let dirs = if self.flat_x {
-            &[Dir::Y][..]
-        } else {
-            &[Dir::X, Dir::Y][..]
+        // In a flat x, q has no x-gradient; on a flat z none along z.
+        let dirs = match (self.flat_x, self.flat_z) {
+            (true, true) => &[Dir::Y][..],
+            (false, true) => &[Dir::X, Dir::Y][..],
+            (true, false) => &[Dir::Y, Dir::Z][..],
+            (false, false) => &DIRS[..],
         };
         for &dir in dirs {
+            let (i, j, k) = c;
             let (u_lo, u_hi, h_lo, h_hi) = match dir {
                 Dir::X => (
-                    self.u(x, i, j, 0),
-                    self.u(x, i + 1, j, 0),
+                    self.u(x, i, j, k, 0),
+                    self.u(x, i + 1, j, k, 0),
                     self.grid.x.centre_distance(i),
                     self.grid.x.centre_distance(i + 1),
                 ),
                 Dir::Y => (
-                    self.v(x, i, j, 0),
-                    self.v(x, i, j + 1, 0),
+                    self.v(x, i, j, k, 0),
+                    self.v(x, i, j + 1, k, 0),
                     self.grid.y.centre_distance(j),
                     self.grid.y.centre_distance(j + 1),
+                ),
+                Dir::Z => (
+                    self.w(x, i, j, k, 0),
+                    self.w(x, i, j, k + 1, 0),
+                    self.grid.z.centre_distance(k),
+                    self.grid.z.centre_distance(k + 1),
                 ),
             };
             let vel: Lin<2> = Lin::comb(&[(0.5, &u_lo), (0.5, &u_hi)]);
@@ -1149,7 +1635,7 @@ impl Discretisation {
     }
 
     /// Adds the terms of the equations of rows `rows` to `r` and `sink`,
-    /// from the cell and corner quantities of `ws`.
+    /// from the cell and edge quantities of `ws`.
     fn add_terms<S: Sink>(
         &self,
         x: At<'_>,
@@ -1159,41 +1645,81 @@ impl Discretisation {
         sink: &mut S,
         rows: Range<usize>,
     ) {
-        let (nx, ny) = (self.grid.nx(), self.grid.ny());
+        if self.flat_z {
+            self.add_terms_of::<S, false>(x, bdf, ws, r, sink, rows);
+        } else {
+            self.add_terms_of::<S, true>(x, bdf, ws, r, sink, rows);
+        }
+    }
+
+    /// [`Discretisation::add_terms`] on a flat z (`D3` false) or a 3-D grid.
+    fn add_terms_of<S: Sink, const D3: bool>(
+        &self,
+        x: At<'_>,
+        bdf: &Bdf,
+        ws: &Workspace,
+        r: &mut [f64],
+        sink: &mut S,
+        rows: Range<usize>,
+    ) {
+        let (nx, ny, nz) = (self.grid.nx(), self.grid.ny(), self.grid.nz());
+        let (gx, gy, gz) = (&self.grid.x, &self.grid.y, &self.grid.z);
         let c = &self.closures;
         // Faces: momentum, and fluxes into the cells.
         for j in rows.clone() {
-            for f in 0..self.cx() {
-                if self.grid.x.is_wall(f) {
-                    continue;
-                }
-                let face = self.x_face(f, j);
-                self.momentum(x, bdf, ws, &face, r, sink);
-                // In a flat x the flux leaves and enters the same cell.
-                if !self.flat_x {
-                    self.face_fluxes(x, &face, self.grid.y.width(j), r, sink);
+            for k in 0..nz {
+                for f in 0..self.cx() {
+                    if gx.is_wall(f) {
+                        continue;
+                    }
+                    let face = self.x_face::<D3>(f, j, k);
+                    self.momentum::<S, D3>(x, bdf, ws, &face, r, sink);
+                    // In a flat x the flux leaves and enters the same cell.
+                    if !self.flat_x {
+                        let area = gy.width(j) * gz.width(k);
+                        self.face_fluxes(x, &face, area, r, sink);
+                    }
                 }
             }
         }
         // Face g is the top face of cell g-1 (its y-momentum row) and
         // carries the fluxes between cells g-1 and g.
         for g in rows.start.max(1)..(rows.end + 1).min(ny) {
-            for i in 0..nx {
-                let face = self.y_face(i, g);
-                self.momentum(x, bdf, ws, &face, r, sink);
-                self.face_fluxes(x, &face, self.grid.x.width(i), r, sink);
+            for k in 0..nz {
+                for i in 0..nx {
+                    let face = self.y_face::<D3>(i, g, k);
+                    self.momentum::<S, D3>(x, bdf, ws, &face, r, sink);
+                    let area = gx.width(i) * gz.width(k);
+                    self.face_fluxes(x, &face, area, r, sink);
+                }
+            }
+        }
+        if D3 {
+            for j in rows.clone() {
+                for e in 0..self.cz() {
+                    if gz.is_wall(e) {
+                        continue;
+                    }
+                    for i in 0..nx {
+                        let face = self.z_face(i, j, e);
+                        self.momentum::<S, D3>(x, bdf, ws, &face, r, sink);
+                        let area = gx.width(i) * gy.width(j);
+                        self.face_fluxes(x, &face, area, r, sink);
+                    }
+                }
             }
         }
         // Cells: time derivatives, sources, advection, dummies, datum.
         // Scratch quantities, rebuilt in place per cell.
         let mut adv = [Lin::<32>::cst(0.0); 2];
-        let mut src = Lin::<40>::cst(0.0);
+        let mut src = Lin::<72>::cst(0.0);
+        let l = &self.layout;
         for j in rows {
-            for i in 0..nx {
-                let cell = (i, j);
-                let q = &ws.cells[self.cell_index(i, j)];
+            for col in 0..l.columns() {
+                let cell = self.cell_of(col, j);
+                let q = &ws.cells[self.cell_index(cell)];
                 for var in [PHI, PHI_PL, P_SS] {
-                    let k = self.layout.idx(i, j, var);
+                    let k = l.idx(col, j, var);
                     r[k] += bdf.c0 * x[k] + bdf.hist[k];
                     sink.add(k, k as u32, bdf.c0);
                 }
@@ -1201,8 +1727,8 @@ impl Discretisation {
                 let phi_pl = self.cell_var(x, cell, PHI_PL);
                 let p_ss = self.cell_var(x, cell, P_SS);
                 self.advection(x, cell, &mut adv);
-                emit(r, sink, self.layout.idx(i, j, PHI_PL), 1.0, &adv[0]);
-                emit(r, sink, self.layout.idx(i, j, P_SS), 1.0, &adv[1]);
+                emit(r, sink, l.idx(col, j, PHI_PL), 1.0, &adv[0]);
+                emit(r, sink, l.idx(col, j, P_SS), 1.0, &adv[1]);
                 if self.dilatancy {
                     let s = c.plastic_source(phi.v, phi_pl.v, q.strain.v, q.p.v);
                     src.reset(s.value)
@@ -1210,43 +1736,43 @@ impl Discretisation {
                         .grad(s.d_phi_pl, &phi_pl)
                         .grad(s.d_strain, &q.strain)
                         .grad(s.d_p, &q.p);
-                    emit(r, sink, self.layout.idx(i, j, PHI_PL), -1.0, &src);
+                    emit(r, sink, l.idx(col, j, PHI_PL), -1.0, &src);
                 }
                 let s = c.shear_pressure_source(phi.v, q.strain.v, p_ss.v);
                 src.reset(s.value)
                     .grad(s.d_phi, &phi)
                     .grad(s.d_strain, &q.strain)
                     .grad(s.d_p_ss, &p_ss);
-                emit(r, sink, self.layout.idx(i, j, P_SS), -1.0, &src);
+                emit(r, sink, l.idx(col, j, P_SS), -1.0, &src);
                 // Dry cells: no grains, no shear-induced pressure.
                 if phi.v < self.dry_phi {
                     let (dry_phi, dry_time) = (self.dry_phi, self.dry_time);
                     let gap = 1.0 - phi.v / dry_phi;
-                    let k = self.layout.idx(i, j, P_SS);
+                    let k = l.idx(col, j, P_SS);
                     r[k] += p_ss.v * gap * gap / dry_time;
                     sink.add(k, k as u32, gap * gap / dry_time);
                     let dphi = -2.0 * p_ss.v * gap / (dry_phi * dry_time);
-                    sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
+                    sink.add(k, l.idx(col, j, PHI) as u32, dphi);
                 }
                 if self.dilute_phi > 0.0 {
                     let (s_phi, dry_time) = (self.dilute_phi, self.dry_time);
                     let w = (-phi.v.max(0.0) / s_phi).exp();
-                    let k = self.layout.idx(i, j, P_SS);
+                    let k = l.idx(col, j, P_SS);
                     r[k] += p_ss.v * w / dry_time;
                     sink.add(k, k as u32, w / dry_time);
                     if phi.v > 0.0 {
                         let dphi = -p_ss.v * w / (s_phi * dry_time);
-                        sink.add(k, self.layout.idx(i, j, PHI) as u32, dphi);
+                        sink.add(k, l.idx(col, j, PHI) as u32, dphi);
                     }
                 }
                 if cell == self.p_ref_cell {
-                    let k = self.layout.idx(i, j, P);
+                    let k = l.idx(col, j, P);
                     r[k] += x[k];
                     sink.add(k, k as u32, 1.0);
                 }
-                for var in [US, UF, VS, VF] {
-                    if self.layout.is_dummy(i, j, var) {
-                        let k = self.layout.idx(i, j, var);
+                for &var in l.velocity_slots() {
+                    if l.is_dummy(col, j, var) {
+                        let k = l.idx(col, j, var);
                         r[k] += x[k];
                         sink.add(k, k as u32, 1.0);
                     }
@@ -1262,6 +1788,39 @@ impl Discretisation {
 
     pub fn is_empty(&self) -> bool {
         self.layout.is_empty()
+    }
+}
+
+/// The axes, in [`Dir`] order.
+const DIRS: [Dir; 3] = [Dir::X, Dir::Y, Dir::Z];
+
+/// A place on the grid: per axis an index, and whether it counts faces
+/// (else cells).
+struct Place {
+    pos: [usize; 3],
+    face: [bool; 3],
+}
+
+impl Place {
+    fn cell((i, j, k): Cell) -> Place {
+        Place {
+            pos: [i, j, k],
+            face: [false; 3],
+        }
+    }
+
+    /// The edge (fa, fb, n) of family `pair`.
+    fn edge(pair: Pair, (fa, fb, n): (usize, usize, usize)) -> Place {
+        let (a, b) = pair.axes();
+        let mut place = Place {
+            pos: [n; 3],
+            face: [false; 3],
+        };
+        place.pos[a as usize] = fa;
+        place.pos[b as usize] = fb;
+        place.face[a as usize] = true;
+        place.face[b as usize] = true;
+        place
     }
 }
 
@@ -1282,7 +1841,7 @@ mod tests {
             &Numerics::default(),
         );
         let l = d.layout;
-        let face = d.y_face(0, 2);
+        let face = d.y_face::<false>(0, 2, 0);
         for (lo, hi) in [(0.5, 0.0), (0.0, 0.5), (0.5, 1e-8), (1e-8, 0.5), (0.3, 0.3)] {
             for k in -60..=60 {
                 let u = 1e-9 * (k as f64 / 10.0);

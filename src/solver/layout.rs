@@ -2,26 +2,36 @@
 //!
 //! Staggered (MAC) arrangement: φ, p, φ_pl and p_ss at cell centres; the
 //! normal components of both phase velocities on the faces. Unknowns are
-//! grouped in blocks of [`NV`], one block per cell (i, j):
+//! grouped in blocks of [`Layout::nv`], one block per cell (i, j, k):
 //!
 //! | slot | unknown | location |
 //! |---|---|---|
-//! | 0 `PHI`    | φ      | cell (i, j) |
-//! | 1 `P`      | p      | cell (i, j) |
-//! | 2 `PHI_PL` | φ_pl   | cell (i, j) |
-//! | 3 `P_SS`   | p_ss   | cell (i, j) |
-//! | 4 `US`, 5 `UF` | u^s_x, u^f_x | x-face (i-½, j), the cell's left face |
-//! | 6 `VS`, 7 `VF` | u^s_y, u^f_y | y-face (i, j+½), the cell's top face  |
+//! | 0 `PHI`    | φ      | cell (i, j, k) |
+//! | 1 `P`      | p      | cell (i, j, k) |
+//! | 2 `PHI_PL` | φ_pl   | cell (i, j, k) |
+//! | 3 `P_SS`   | p_ss   | cell (i, j, k) |
+//! | 4 `US`, 5 `UF` | u^s_x, u^f_x | x-face (i-½, j, k), the cell's left face |
+//! | 6 `VS`, 7 `VF` | u^s_y, u^f_y | y-face (i, j+½, k), the cell's top face  |
+//! | 8 `WS`, 9 `WF` | u^s_z, u^f_z | z-face (i, j, k-½), the cell's back face (3-D only) |
 //!
-//! Blocks are ordered row by row (j outer), so a single column gives a
-//! block-tridiagonal Jacobian. Slots that sit on a wall (the left face of
-//! column 0 when x has walls; the top face of row ny-1) are dummies fixed to
-//! zero; the right wall in x and the bottom wall in y hold no slot.
+//! On a flat z (one periodic cell: the column and the 2-D box) nothing
+//! varies along z, the span-wise velocities are identically zero and are
+//! not unknowns: blocks hold [`NV`] = 8 slots. A 3-D grid has [`NV_3D`] = 10.
+//!
+//! Blocks are ordered row by row (j outer), then by z-layer k, then by x:
+//! block (j nz + k) nx + i. The cells of a row are the row's *columns*,
+//! c = k nx + i, and a single column gives a block-tridiagonal Jacobian.
+//! Slots that sit on a wall (the left face of column 0 when x has walls,
+//! the back face of layer 0 when z has walls, the top face of row ny-1)
+//! are dummies fixed to zero; the right and front walls and the bottom
+//! wall hold no slot.
 
 use crate::mesh::Grid;
 
-/// Unknowns per block.
+/// Unknowns per block on a flat z.
 pub const NV: usize = 8;
+/// Unknowns per block of a 3-D grid.
+pub const NV_3D: usize = 10;
 pub const PHI: usize = 0;
 pub const P: usize = 1;
 pub const PHI_PL: usize = 2;
@@ -30,16 +40,26 @@ pub const US: usize = 4;
 pub const UF: usize = 5;
 pub const VS: usize = 6;
 pub const VF: usize = 7;
+pub const WS: usize = 8;
+pub const WF: usize = 9;
 
 /// Printable names of the slots.
-pub const NAMES: [&str; NV] = ["phi", "p", "phi_pl", "p_ss", "us_x", "uf_x", "us_y", "uf_y"];
+pub const NAMES: [&str; NV_3D] = [
+    "phi", "p", "phi_pl", "p_ss", "us_x", "uf_x", "us_y", "uf_y", "us_z", "uf_z",
+];
 
 /// Index arithmetic for a grid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
     pub nx: usize,
     pub ny: usize,
+    pub nz: usize,
     pub periodic_x: bool,
+    pub periodic_z: bool,
+    /// Unknowns per block: [`NV`], or [`NV_3D`] on a 3-D grid.
+    pub nv: usize,
+    /// Unknowns per row of cells, nx nz nv.
+    row: usize,
 }
 
 impl Layout {
@@ -47,42 +67,81 @@ impl Layout {
         Layout {
             nx: grid.nx(),
             ny: grid.ny(),
+            nz: grid.nz(),
             periodic_x: grid.x.periodic(),
+            periodic_z: grid.z.periodic(),
+            nv: if grid.is_flat_z() { NV } else { NV_3D },
+            row: 0,
         }
+        .with_row()
+    }
+
+    fn with_row(mut self) -> Layout {
+        self.row = self.columns() * self.nv;
+        self
+    }
+
+    /// Cells (columns) per row: nx nz.
+    #[inline]
+    pub fn columns(&self) -> usize {
+        self.nx * self.nz
     }
 
     /// Length of the solution vector.
     pub fn len(&self) -> usize {
-        self.nx * self.ny * NV
+        self.row * self.ny
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
+    /// Block of column c of row j.
     #[inline]
-    pub fn block(&self, i: usize, j: usize) -> usize {
-        j * self.nx + i
+    pub fn block(&self, c: usize, j: usize) -> usize {
+        j * self.columns() + c
     }
 
-    /// Index of slot `var` of cell (i, j).
+    /// Index of slot `var` of column c in row j (on a flat z, c = i).
     #[inline]
-    pub fn idx(&self, i: usize, j: usize, var: usize) -> usize {
-        self.block(i, j) * NV + var
+    pub fn idx(&self, c: usize, j: usize, var: usize) -> usize {
+        j * self.row + c * self.nv + var
     }
 
-    /// Whether slot `var` of cell (i, j) is a wall dummy.
-    pub fn is_dummy(&self, i: usize, j: usize, var: usize) -> bool {
+    /// Index of slot `var` of cell (i, j, k).
+    #[inline]
+    pub fn idx_at(&self, (i, j, k): (usize, usize, usize), var: usize) -> usize {
+        self.idx(k * self.nx + i, j, var)
+    }
+
+    /// Whether slot `var` of column c in row j is a wall dummy.
+    pub fn is_dummy(&self, c: usize, j: usize, var: usize) -> bool {
+        let (i, k) = (c % self.nx, c / self.nx);
         match var {
             US | UF => i == 0 && !self.periodic_x,
             VS | VF => j + 1 == self.ny,
+            WS | WF => k == 0 && !self.periodic_z,
             _ => false,
         }
     }
 
-    /// (i, j, var) of a vector index.
+    /// (column, row, var) of a vector index.
     pub fn locate(&self, k: usize) -> (usize, usize, usize) {
-        let b = k / NV;
-        (b % self.nx, b / self.nx, k % NV)
+        let b = k / self.nv;
+        (b % self.columns(), b / self.columns(), k % self.nv)
+    }
+
+    /// The cell (i, j, k) of column c in row j.
+    pub fn cell(&self, c: usize, j: usize) -> (usize, usize, usize) {
+        (c % self.nx, j, c / self.nx)
+    }
+
+    /// Slots of the velocities of a block: x and y, and z on a 3-D grid.
+    pub fn velocity_slots(&self) -> &'static [usize] {
+        if self.nv == NV {
+            &[US, UF, VS, VF]
+        } else {
+            &[US, UF, VS, VF, WS, WF]
+        }
     }
 }

@@ -12,7 +12,7 @@
 //! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
 
 use super::discretisation::{Bdf, Discretisation, Workspace};
-use super::layout::{NV, P, P_SS, PHI, PHI_PL, UF, US, VF, VS};
+use super::layout::{NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
 use crate::numerics::{Linear, Numerics};
@@ -286,6 +286,10 @@ impl Stepper {
                 LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
             }
             (Linear::Direct, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, Method::Direct))),
+            // The column preconditioner's blocks are those of a flat z.
+            (Linear::Auto | Linear::Columns, _) if disc.layout.nv != NV => {
+                LinearSolver::Sparse(Box::new(SparseLu::new(n, krylov)))
+            }
             (Linear::Krylov, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, krylov))),
             (Linear::Auto | Linear::Columns, _) => LinearSolver::Sparse(Box::new(SparseLu::new(
                 n,
@@ -364,13 +368,22 @@ impl Stepper {
     /// least tol · scale: at contact onset (φ ≈ φ_pl, where p_c ∝ (φ-φ_pl)³
     /// makes the equations nearly degenerate) and without contact it is free.
     fn update_weights(&mut self) {
+        if self.disc.layout.nv == NV {
+            self.update_weights_of::<NV>();
+        } else {
+            self.update_weights_of::<NV_3D>();
+        }
+    }
+
+    /// [`Stepper::update_weights`] for blocks of `B` unknowns.
+    fn update_weights_of<const B: usize>(&mut self) {
         let l = self.disc.layout;
         let tol = self.opts.tolerance;
         let closures = &self.disc.closures;
         // Block by block (one cell and its faces): the same weights as slot
         // by slot, without locating every slot.
         for j in 0..l.ny {
-            for i in 0..l.nx {
+            for i in 0..l.columns() {
                 let b = l.idx(i, j, 0);
                 let phi_above = |v: &[f64]| {
                     if j + 1 < l.ny {
@@ -379,13 +392,13 @@ impl Stepper {
                         0.0
                     }
                 };
-                for var in 0..NV {
+                for var in 0..B {
                     let k = b + var;
                     let mag = self.x[k].abs().max(self.trial[k].abs());
                     let mut w = match var {
                         PHI | PHI_PL => tol * self.opts.phi_scale,
                         P | P_SS => tol * (self.opts.pressure_scale + mag),
-                        US | UF => tol * (self.opts.velocity_scale + mag),
+                        US | UF | WS | WF => tol * (self.opts.velocity_scale + mag),
                         _ => tol * (self.opts.normal_velocity_scale + mag),
                     };
                     if var == PHI_PL {
@@ -410,8 +423,8 @@ impl Stepper {
                         let h = self.disc.grid.y.centre_distance(j + 1);
                         w = w.max(tol * self.opts.pressure_scale / (beta * h));
                     }
-                    if var == US || var == VS {
-                        let phi = if var == US {
+                    if var == US || var == VS || var == WS {
+                        let phi = if var != VS {
                             self.x[b + PHI]
                         } else {
                             0.5 * (self.x[b + PHI] + phi_above(&self.x))
@@ -534,7 +547,7 @@ impl Stepper {
             self.row_scale.copy_from_slice(self.solver.row_scale());
             // Keep φ below random close packing.
             let mut lambda = 1.0f64;
-            for k in (PHI..self.x.len()).step_by(NV) {
+            for k in (PHI..self.x.len()).step_by(self.disc.layout.nv) {
                 let next = self.trial[k] + self.delta[k];
                 if next >= phi_max {
                     let room = 0.5 * (phi_max - self.trial[k]);
@@ -549,7 +562,7 @@ impl Stepper {
             // they blocked the line search for the equations that matter
             // (measured: 20–25 % fewer Newton iterations, 30 % fewer
             // rejected steps on the figure-2 runs, two samples each).
-            for k in (PHI_PL..self.x.len()).step_by(NV) {
+            for k in (PHI_PL..self.x.len()).step_by(self.disc.layout.nv) {
                 if self.weights[k].is_infinite() {
                     self.row_scale[k] = 0.0;
                 }
@@ -692,7 +705,7 @@ impl Stepper {
     /// is at least 1 % of the largest, widened by two cells.
     fn merit_window(&self) -> Option<std::ops::Range<usize>> {
         let l = self.disc.layout;
-        let per_row = l.nx * NV;
+        let per_row = l.columns() * l.nv;
         let rows = self.r.len() / per_row;
         let rise = |j: usize| -> f64 {
             (j * per_row..(j + 1) * per_row)
@@ -721,7 +734,7 @@ impl Stepper {
     /// and, outside them, r(λ) ≈ (1-λ) r(0) + λ² r(1) (`r_full` = r(1), or
     /// zero when the full step has not been assembled).
     fn windowed_merit(&self, rows: &std::ops::Range<usize>, lambda: f64) -> f64 {
-        let per_row = self.disc.layout.nx * NV;
+        let per_row = self.disc.layout.columns() * self.disc.layout.nv;
         let inside = rows.start * per_row..rows.end * per_row;
         let mut sum = 0.0;
         for k in 0..self.r.len() {
@@ -772,7 +785,7 @@ impl Stepper {
                 let empty_from = from.saturating_sub(EMPTY_ROWS_ACTIVE);
                 let empty = self.opts.empty_phi;
                 let filled = (l.idx(0, empty_from, PHI)..self.cand.len())
-                    .step_by(NV)
+                    .step_by(l.nv)
                     .any(|k| self.cand[k].abs() >= empty);
                 if filled {
                     b.unfreeze();
@@ -806,7 +819,7 @@ impl Stepper {
     fn grain_free_rows(&self) -> Option<usize> {
         let l = self.disc.layout;
         let has_grains = |j: usize| {
-            (0..l.nx).any(|i| {
+            (0..l.columns()).any(|i| {
                 let k = l.idx(i, j, PHI);
                 self.x[k].abs() >= self.opts.empty_phi || self.pred[k].abs() >= self.opts.empty_phi
             })
@@ -837,7 +850,7 @@ impl Stepper {
         if self.trace.cells {
             for jj in j.saturating_sub(2)..(j + 3).min(l.ny) {
                 let b = l.idx(i, jj, 0);
-                let s: Vec<String> = (0..NV)
+                let s: Vec<String> = (0..l.nv)
                     .map(|v| {
                         format!(
                             "{}={:.4e}({:+.1e})",
@@ -863,7 +876,7 @@ impl Stepper {
     fn clip(&mut self) {
         let dil = self.disc.closures.dilatancy;
         let n = self.trial.len();
-        for k in (0..n).step_by(NV) {
+        for k in (0..n).step_by(self.disc.layout.nv) {
             if self.disc.dilatancy {
                 self.trial[k + PHI_PL] = dil.clip_phi_pl(self.trial[k + PHI_PL]);
             }
@@ -883,7 +896,7 @@ impl Stepper {
         let l = self.disc.layout;
         let floor = self.opts.phi_floor();
         if let Some(k) = (PHI..self.trial.len())
-            .step_by(NV)
+            .step_by(l.nv)
             .find(|&k| self.trial[k] < floor && self.trial[k] < self.x[k])
         {
             let (i, j, _) = l.locate(k);
@@ -914,7 +927,7 @@ impl Stepper {
         // steps whose predictor uses that state leave it out of the error,
         // and every step with `solver.pressure_error` off (a box's cases).
         if self.stage_steps < 3 || !self.opts.pressure_error {
-            for k in (P..self.x.len()).step_by(NV) {
+            for k in (P..self.x.len()).step_by(self.disc.layout.nv) {
                 self.delta[k] = 0.0;
             }
         }
@@ -1086,9 +1099,10 @@ impl Stepper {
     /// velocities like grains, otherwise gathers where they converge
     /// (docs/NUMERICS.md §6 item 5).
     fn refill_deficits(&mut self) {
+        let nv = self.disc.layout.nv;
         let threshold = 0.5 * self.opts.phi_floor();
         let emptied: Vec<usize> = (PHI..self.x.len())
-            .step_by(NV)
+            .step_by(nv)
             .filter(|&k| self.x[k] < threshold)
             .collect();
         if emptied.is_empty() {
@@ -1097,13 +1111,14 @@ impl Stepper {
         let l = self.disc.layout;
         let grid = &self.disc.grid;
         let volume = |k: usize| {
-            let (i, j, _) = l.locate(k);
-            grid.volume(i, j)
+            let (c, j, _) = l.locate(k);
+            let (i, j, k) = l.cell(c, j);
+            grid.volume_at(i, j, k)
         };
         let balance = |state: &[f64]| -> (f64, f64) {
             let removed: f64 = emptied.iter().map(|&k| state[k] * volume(k)).sum();
             let content: f64 = (PHI..state.len())
-                .step_by(NV)
+                .step_by(nv)
                 .filter(|&k| state[k] > 0.0 && !emptied.contains(&k))
                 .map(|k| state[k] * volume(k))
                 .sum();
@@ -1124,7 +1139,7 @@ impl Stepper {
                 state[k] = 0.0;
             }
             let keep = 1.0 + removed / content;
-            for k in (PHI..state.len()).step_by(NV) {
+            for k in (PHI..state.len()).step_by(nv) {
                 if state[k] > 0.0 {
                     state[k] *= keep;
                 }
@@ -1376,7 +1391,7 @@ mod tests {
         assert_eq!(s.x[l.idx(0, 9, PHI)], 0.3 * floor);
         assert!(s.x[l.idx(0, 0, PHI)] < 0.58 && s.x[l.idx(0, 0, PHI)] > 0.58 * (1.0 - 1e-6));
         for (k, (a, b)) in s.x.iter().zip(&x).enumerate() {
-            if k % NV != PHI {
+            if k % l.nv != PHI {
                 assert_eq!(a, b);
             }
         }
