@@ -49,7 +49,7 @@ impl<const N: usize> Lin<N> {
         x
     }
 
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, idx: u32, d: f64) {
         assert!(self.len < N, "Lin<{N}> capacity exceeded");
         self.idx[self.len] = idx;
@@ -58,7 +58,7 @@ impl<const N: usize> Lin<N> {
     }
 
     /// self += a x (value and gradient).
-    #[inline]
+    #[inline(always)]
     pub fn add<const M: usize>(&mut self, a: f64, x: &Lin<M>) -> &mut Self {
         self.v += a * x.v;
         self.grad(a, x)
@@ -66,7 +66,7 @@ impl<const N: usize> Lin<N> {
 
     /// Adds a times the gradient of x, leaving the value: the chain rule
     /// step for y = f(x, ...) with ∂f/∂x = a.
-    #[inline]
+    #[inline(always)]
     pub fn grad<const M: usize>(&mut self, a: f64, x: &Lin<M>) -> &mut Self {
         if a != 0.0 {
             for k in 0..x.len {
@@ -86,7 +86,7 @@ impl<const N: usize> Lin<N> {
 
     /// self += a (x y), without forming the product: the same values and
     /// partials, rounded as `add(a, &Lin::mul(x, y))` rounds them.
-    #[inline]
+    #[inline(always)]
     pub fn add_product<const A: usize, const B: usize>(
         &mut self,
         a: f64,
@@ -110,7 +110,7 @@ impl<const N: usize> Lin<N> {
     }
 
     /// A linear combination Σ a_k x_k of same-capacity quantities.
-    #[inline]
+    #[inline(always)]
     pub fn comb<const M: usize>(terms: &[(f64, &Lin<M>)]) -> Self {
         let mut out = Lin::cst(0.0);
         for (a, x) in terms {
@@ -195,7 +195,7 @@ impl WindowedSink for NoJacobian {
 }
 
 /// Adds `a x` to residual row `row` and its gradient to the Jacobian.
-#[inline]
+#[inline(always)]
 pub fn emit<const N: usize>(r: &mut [f64], sink: &mut impl Sink, row: usize, a: f64, x: &Lin<N>) {
     r[row] += a * x.v;
     for (col, d) in x.terms() {
@@ -205,7 +205,7 @@ pub fn emit<const N: usize>(r: &mut [f64], sink: &mut impl Sink, row: usize, a: 
 
 /// Adds `a x y` to residual row `row` and its gradient (product rule) to
 /// the Jacobian, without forming the product.
-#[inline]
+#[inline(always)]
 pub fn emit_product<const A: usize, const B: usize>(
     r: &mut [f64],
     sink: &mut impl Sink,
