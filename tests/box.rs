@@ -879,3 +879,57 @@ fn a_slab_uniform_along_z_is_the_plane_box() {
     assert!(worst < 1e-3, "state: {worst:e} of the largest");
     assert!(w < 1e-9 * umax, "span-wise velocity {w:e}");
 }
+
+/// A closed 3-D box (walls on all six sides) conserves its grains with the
+/// direct solver to 1e-12, while its bed, uneven along z, flows along z as
+/// well as down the slope.
+#[test]
+fn a_closed_3d_box_conserves_its_grains() {
+    let (sim, grid, x) = loose_box(4, 2.0);
+    let z = Axis::graded_both_ends(3, 3e-3, 2.0, false);
+    let boxed = Grid::solid(grid.x.clone(), grid.y.clone(), z);
+    let (lp, lb) = (Layout::new(&grid), Layout::new(&boxed));
+    let mut xb = extrude(&lp, &x, &lb);
+    // A bed 2 % looser in the first layer, 2 % denser in the last.
+    for j in 0..lb.ny {
+        for k in 0..lb.nz {
+            for i in 0..lb.nx {
+                xb[lb.idx_at((i, j, k), PHI)] *= 1.0 + 0.02 * (k as f64 - 1.0);
+            }
+        }
+    }
+    let opts = Numerics {
+        linear: Linear::Direct,
+        ..sim.case.solver.clone()
+    };
+    let mut s = Stepper::new(tilted(&sim, boxed.clone(), &opts), opts, 0.0, xb);
+    let volume = |x: &[f64]| -> f64 {
+        let mut v = 0.0;
+        for j in 0..lb.ny {
+            for k in 0..lb.nz {
+                for i in 0..lb.nx {
+                    v += x[lb.idx_at((i, j, k), PHI)] * boxed.volume_at(i, j, k);
+                }
+            }
+        }
+        v
+    };
+    let before = volume(&s.x);
+    while s.t < 0.3 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    let change = (volume(&s.x) - before).abs() / before;
+    let largest = |slot: usize| {
+        (slot..s.x.len())
+            .step_by(lb.nv)
+            .map(|k| s.x[k].abs())
+            .fold(0.0, f64::max)
+    };
+    let (ux, uz) = (largest(UF), largest(WF));
+    eprintln!(
+        "{} steps: grain change {change:e}, |u^f_x| ≤ {ux:e}, |u^f_z| ≤ {uz:e}",
+        s.stats.steps
+    );
+    assert!(change < 1e-12, "relative change {change:e}");
+    assert!(ux > 1e-6 && uz > 1e-3 * ux, "u^f_x {ux:e}, u^f_z {uz:e}");
+}
