@@ -881,8 +881,9 @@ fn a_slab_uniform_along_z_is_the_plane_box() {
 }
 
 /// A closed 3-D box (walls on all six sides) conserves its grains with the
-/// direct solver to 1e-12, while its bed, uneven along z, flows along z as
-/// well as down the slope.
+/// direct solver to 1e-12, and with the 3-D default (GMRES on lagged
+/// factors) to 1e-10, while its bed, uneven along z, flows along z as well
+/// as down the slope.
 #[test]
 fn a_closed_3d_box_conserves_its_grains() {
     let (sim, grid, x) = loose_box(4, 2.0);
@@ -898,11 +899,14 @@ fn a_closed_3d_box_conserves_its_grains() {
             }
         }
     }
-    let opts = Numerics {
-        linear: Linear::Direct,
+    let opts = |linear| Numerics {
+        linear,
         ..sim.case.solver.clone()
     };
-    let mut s = Stepper::new(tilted(&sim, boxed.clone(), &opts), opts, 0.0, xb);
+    let stepper = |linear| {
+        let opts = opts(linear);
+        Stepper::new(tilted(&sim, boxed.clone(), &opts), opts, 0.0, xb.clone())
+    };
     let volume = |x: &[f64]| -> f64 {
         let mut v = 0.0;
         for j in 0..lb.ny {
@@ -914,7 +918,19 @@ fn a_closed_3d_box_conserves_its_grains() {
         }
         v
     };
+    // GMRES on lagged factors, 2 ms (at this size it is ~10× slower than
+    // the direct solve: 56 iterations a solve).
+    let mut s = stepper(Linear::Auto);
     let before = volume(&s.x);
+    while s.t < 0.002 {
+        s.step(f64::INFINITY).expect("steps");
+    }
+    let change = (volume(&s.x) - before).abs() / before;
+    eprintln!("GMRES: {:?}, grain change {change:e}", s.stats);
+    assert!(change < 1e-10, "GMRES: relative change {change:e}");
+    assert!(s.stats.krylov_iterations > 0, "{:?}", s.stats);
+    // The direct solver, 0.3 s.
+    let mut s = stepper(Linear::Direct);
     while s.t < 0.3 {
         s.step(f64::INFINITY).expect("steps");
     }
