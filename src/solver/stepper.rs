@@ -281,12 +281,14 @@ impl Stepper {
             tolerance: opts.krylov_tolerance,
             max_iterations: opts.krylov_max_iter,
         };
-        let solver = match (opts.linear, disc.grid.is_column()) {
+        // The banded solver and the column preconditioner have the blocks
+        // of a flat z; a 3-D grid of one periodic x-cell is no column.
+        let column = disc.grid.is_column() && disc.layout.nv == NV;
+        let solver = match (opts.linear, column) {
             (Linear::Auto, true) => {
                 LinearSolver::Column(Box::new(BlockBanded::new(disc.grid.ny())))
             }
             (Linear::Direct, _) => LinearSolver::Sparse(Box::new(SparseLu::new(n, Method::Direct))),
-            // The column preconditioner's blocks are those of a flat z.
             (Linear::Auto | Linear::Columns, _) if disc.layout.nv != NV => {
                 LinearSolver::Sparse(Box::new(SparseLu::new(n, krylov)))
             }
