@@ -919,7 +919,7 @@ fn a_closed_3d_box_conserves_its_grains() {
         v
     };
     // GMRES on lagged factors, 2 ms (at this size it is ~10× slower than
-    // the direct solve: 56 iterations a solve).
+    // the direct solve: about 50 iterations a solve).
     let mut s = stepper(Linear::Auto);
     let before = volume(&s.x);
     while s.t < 0.002 {
@@ -948,4 +948,25 @@ fn a_closed_3d_box_conserves_its_grains() {
     );
     assert!(change < 1e-12, "relative change {change:e}");
     assert!(ux > 1e-6 && uz > 1e-3 * ux, "u^f_x {ux:e}, u^f_z {uz:e}");
+}
+
+/// A 3-D grid of one periodic x-cell (a slab across the slope) is no
+/// column: the default solver is the general one, and it steps.
+#[test]
+fn a_slab_of_one_periodic_column_steps_on_the_general_solver() {
+    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
+    let column = &sim.settle_grid;
+    let slab = Grid::solid(
+        column.x.clone(),
+        column.y.clone(),
+        Axis::uniform(2, 3e-3, true),
+    );
+    let x = extrude(&Layout::new(column), &x0, &Layout::new(&slab));
+    let opts = sim.case.solver.clone();
+    assert_eq!(opts.linear, Linear::Auto);
+    let mut s = Stepper::new(tilted(&sim, slab, &opts), opts, 0.0, x);
+    for _ in 0..5 {
+        s.step(f64::INFINITY).expect("the slab steps");
+    }
+    assert!(s.stats.krylov_iterations > 0, "{:?}", s.stats);
 }
