@@ -270,6 +270,91 @@ fn three_d_jacobian_matches_finite_differences() {
     }
 }
 
+/// Under gravity along y only, a 3-D box whose x and z axes are the same is
+/// symmetric under swapping x and z: the residual of the swapped state is
+/// the swapped residual (u_x ↔ u_z, cell (i, j, k) ↔ (k, j, i)), to
+/// round-off, on a random state with flow along both axes. Every z-operator
+/// (z-faces, z-fluxes, z-advection, the (x, z) and (y, z) edges, D_zz) is
+/// checked against its x counterpart with nonzero values, walled and
+/// periodic, for both closure sets; the Jacobian test checks their
+/// derivatives.
+#[test]
+fn a_3d_box_is_symmetric_under_swapping_x_and_z() {
+    for (paper, periodic) in [(false, false), (true, false), (false, true)] {
+        let axis = || {
+            if periodic {
+                Axis::uniform(3, 9e-4, true)
+            } else {
+                Axis::graded_both_ends(3, 9e-4, 2.0, false)
+            }
+        };
+        let grid = Grid::solid(axis(), Axis::graded(5, 5e-4, 2.0, false), axis());
+        let d = Discretisation::new(
+            grid,
+            closures(paper),
+            [0.0, -9.81],
+            true,
+            &Numerics::default(),
+        );
+        let l = d.layout;
+        let swap = |v: &[f64]| -> Vec<f64> {
+            let mut out = vec![0.0; v.len()];
+            for j in 0..l.ny {
+                for k in 0..l.nz {
+                    for i in 0..l.nx {
+                        for var in 0..l.nv {
+                            let to = match var {
+                                US => WS,
+                                UF => WF,
+                                WS => US,
+                                WF => UF,
+                                other => other,
+                            };
+                            out[l.idx_at((k, j, i), to)] = v[l.idx_at((i, j, k), var)];
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let x = state(&d);
+        let xs = swap(&x);
+        let (_, _, r, _) = assembled(&d, &x);
+        let (_, _, rs, _) = assembled(&d, &xs);
+        let expected = swap(&r);
+        // Each slot's residuals on the scale of its largest one.
+        let big: Vec<f64> = (0..l.nv)
+            .map(|var| {
+                (var..r.len())
+                    .step_by(l.nv)
+                    .map(|k| r[k].abs())
+                    .fold(1e-300, f64::max)
+            })
+            .collect();
+        let mut worst = (0.0f64, 0);
+        for k in 0..r.len() {
+            let e = (rs[k] - expected[k]).abs() / big[k % l.nv];
+            if e > worst.0 {
+                worst = (e, k);
+            }
+        }
+        let (c, j, var) = l.locate(worst.1);
+        let what = format!("paper {paper}, periodic {periodic}");
+        eprintln!(
+            "{what}: worst {:e} in {} of column {c}, row {j}",
+            worst.0, NAMES[var]
+        );
+        assert!(
+            worst.0 < 1e-11,
+            "{what}: {} of column {c}, row {j}: {} against the swapped {} ({:e})",
+            NAMES[var],
+            rs[worst.1],
+            expected[worst.1],
+            worst.0
+        );
+    }
+}
+
 /// A residual assembled over a window of rows equals, bit for bit, the full
 /// residual in the unknowns of those rows (the line search relies on it).
 #[test]
@@ -282,6 +367,11 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
             Axis::uniform(3, 6e-4, false),
             Axis::uniform(9, 6e-4, false),
             Axis::uniform(2, 4e-4, false),
+        ),
+        Grid::solid(
+            Axis::uniform(2, 6e-4, true),
+            Axis::uniform(9, 6e-4, false),
+            Axis::uniform(3, 6e-4, true),
         ),
     ];
     for grid in grids {

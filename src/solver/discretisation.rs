@@ -37,10 +37,11 @@ use crate::numerics::Numerics;
 use rayon::prelude::*;
 use std::ops::Range;
 
-/// Rows beyond a residual window whose cell and corner quantities are
+/// Rows beyond a residual window whose cell and edge quantities are
 /// computed: its residuals read them one row away (the test
 /// `windowed_residual_equals_full_residual_in_its_rows` fails with 0), and
-/// one more is a margin.
+/// one more is a margin. On a 3-D grid the edges' shear rates are computed
+/// one row further, for the viscosities of the outermost edges.
 const HALO: usize = 2;
 
 /// Grids with fewer cells are assembled on one thread: below this a
@@ -186,9 +187,9 @@ struct CellQ {
     dyy: [Lin<2>; 2],
     dzz: [Lin<2>; 2],
     /// ‖D^s‖.
-    strain: Lin<56>,
+    strain: Lin<64>,
     /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D).
-    visc: [Lin<64>; 2],
+    visc: [Lin<72>; 2],
     /// Deviatoric normal strain rates [phase][xx, yy, zz] (zz: 3-D only).
     dev: [[Lin<6>; 3]; 2],
 }
@@ -205,7 +206,7 @@ struct EdgeQ {
     /// D_ab per phase.
     d: [Lin<4>; 2],
     /// Viscosities per phase: ρs ν^s and η_eff (τ_ab = 2 visc D_ab).
-    visc: [Lin<80>; 2],
+    visc: [Lin<96>; 2],
 }
 
 /// An axis of the grid, and the direction of a face's normal.
@@ -760,6 +761,17 @@ impl Discretisation {
         // edges on y-faces, (x, z) edges in rows of cells.
         let per_row = [self.cx() * nz, self.cx() * self.cz(), nx * self.cz()];
         let family_rows = [corner_rows.clone(), cell_rows.clone(), corner_rows];
+        // On a 3-D grid an edge's viscosity reads the other families' rates
+        // a row away: their rates reach one row further.
+        let rate_rows = if self.flat_z {
+            family_rows.clone()
+        } else {
+            [
+                around(HALO + 1, 1),
+                around(HALO + 1, 0),
+                around(HALO + 1, 1),
+            ]
+        };
         let families: &[Pair] = if self.flat_z {
             &[Pair::Xy]
         } else {
@@ -778,7 +790,7 @@ impl Discretisation {
         let cells_now: &[CellQ] = cells;
         for &pair in families {
             let p = pair as usize;
-            let (len, range) = (per_row[p], &family_rows[p]);
+            let (len, range) = (per_row[p], &rate_rows[p]);
             let span = range.start * len..range.end * len;
             for_each_item(
                 &mut edges[p][span.clone()],
@@ -985,7 +997,7 @@ impl Discretisation {
                 self.shear_at(&edges[q as usize], q, &place)
             };
         }
-        let mut strain = Lin::<64>::cst(0.0);
+        let mut strain = Lin::<72>::cst(0.0);
         self.strain_norm_3d(
             [&normal[0], &normal[1], &normal[2]],
             [&shear[0], &shear[1], &shear[2]],
@@ -1712,7 +1724,7 @@ impl Discretisation {
         // Cells: time derivatives, sources, advection, dummies, datum.
         // Scratch quantities, rebuilt in place per cell.
         let mut adv = [Lin::<32>::cst(0.0); 2];
-        let mut src = Lin::<72>::cst(0.0);
+        let mut src = Lin::<80>::cst(0.0);
         let l = &self.layout;
         for j in rows {
             for col in 0..l.columns() {
@@ -1864,6 +1876,118 @@ mod tests {
                 assert!(
                     out_of_hi <= u.abs() * hi * (1.0 + 1e-12) + 1e-24,
                     "{lo} {hi} {u}"
+                );
+            }
+        }
+    }
+
+    /// The coordinates of `place` on `grid`: faces or centres per axis.
+    fn position(d: &Discretisation, place: &Place) -> [f64; 3] {
+        DIRS.map(|dir| {
+            let (at, face) = (place.pos[dir as usize], place.face[dir as usize]);
+            let axis = d.axis(dir);
+            if face { axis.face(at) } else { axis.centre(at) }
+        })
+    }
+
+    /// Every edge (fa, fb, n) of family `pair` on `d`'s grid.
+    fn edges_of(d: &Discretisation, pair: Pair) -> Vec<(usize, usize, usize)> {
+        let (a, b) = pair.axes();
+        let third = DIRS.into_iter().find(|&t| t != a && t != b).unwrap();
+        let mut out = Vec::new();
+        for fa in 0..d.axis(a).face_count() {
+            for fb in 0..d.axis(b).face_count() {
+                for n in 0..d.axis(third).n() {
+                    out.push((fa, fb, n));
+                }
+            }
+        }
+        out
+    }
+
+    /// A linear field set on the edges of one family is averaged by
+    /// `shear_at` onto the cells and the other families' edges exactly
+    /// (but at walls, where a family in cells is taken from the adjacent
+    /// cell), and a linear cell field is interpolated by `edge_interp` onto
+    /// every interior edge of every family exactly: the weights and the
+    /// index maps of the 3-D edges.
+    #[test]
+    fn edge_averages_are_exact_for_linear_fields() {
+        let grid = Grid::solid(
+            Axis::uniform(4, 4e-3, false),
+            Axis::uniform(5, 5e-3, false),
+            Axis::uniform(3, 3e-3, false),
+        );
+        let d = Discretisation::new(
+            grid,
+            Closures::montella2021(),
+            [0.0, -9.81],
+            false,
+            &Numerics::default(),
+        );
+        let f = |p: [f64; 3]| 1.0 + 200.0 * p[0] + 300.0 * p[1] + 500.0 * p[2];
+        let pairs = [Pair::Xy, Pair::Xz, Pair::Yz];
+        let mut ws = Workspace::new(&d.grid);
+        for q in pairs {
+            for at in edges_of(&d, q) {
+                let e = d.edge_index(q, at.0, at.1, at.2);
+                ws.edges[q as usize][e].d[0] = Lin::cst(f(position(&d, &Place::edge(q, at))));
+            }
+        }
+        // A place is interior if none of its faces is a wall.
+        let interior = |p: &Place| {
+            DIRS.into_iter()
+                .all(|t| !p.face[t as usize] || !d.axis(t).is_wall(p.pos[t as usize]))
+        };
+        let mut places = Vec::new();
+        for i in 0..d.grid.nx() {
+            for j in 0..d.grid.ny() {
+                for k in 0..d.grid.nz() {
+                    places.push(Place::cell((i, j, k)));
+                }
+            }
+        }
+        for p in pairs {
+            for at in edges_of(&d, p) {
+                places.push(Place::edge(p, at));
+            }
+        }
+        let mut checked = 0;
+        for place in places.iter().filter(|p| interior(p)) {
+            for q in pairs {
+                // An edge of q itself is not averaged (it is its own value).
+                let own = DIRS.into_iter().all(|t| {
+                    let (a, b) = q.axes();
+                    place.face[t as usize] == (t == a || t == b)
+                });
+                if own {
+                    continue;
+                }
+                let got = d.shear_at(&ws.edges[q as usize], q, place).v;
+                let want = f(position(&d, place));
+                assert!(
+                    (got - want).abs() <= 1e-12 * want.abs(),
+                    "{q:?} at {:?}: {got} vs {want}",
+                    place.pos
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 100, "{checked} averages checked");
+        for pair in pairs {
+            for at in edges_of(&d, pair) {
+                let place = Place::edge(pair, at);
+                if !interior(&place) {
+                    continue;
+                }
+                let mut out = Lin::<8>::cst(0.0);
+                let centre = |c: Cell| Lin::<1>::cst(f(position(&d, &Place::cell(c))));
+                d.edge_interp(pair, at, centre, &mut out);
+                let want = f(position(&d, &place));
+                assert!(
+                    (out.v - want).abs() <= 1e-12 * want.abs(),
+                    "{pair:?} {at:?}: {} vs {want}",
+                    out.v
                 );
             }
         }
