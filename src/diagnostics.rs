@@ -239,6 +239,11 @@ pub struct State<'a> {
 impl Diagnostics {
     /// The diagnostics of `disc`'s grid and closures.
     pub fn new(disc: &Discretisation, phi_top: f64, dry_phi: f64, scales: Scales) -> Diagnostics {
+        // Every diagnostic reads the plane z = 0.
+        assert!(
+            disc.grid.is_flat_z(),
+            "the diagnostics are those of a grid with a flat z"
+        );
         Diagnostics {
             grid: disc.grid.clone(),
             layout: disc.layout,

@@ -199,9 +199,10 @@ pub struct Simulation {
 
 /// The state of a grid whose every column is the column state `x`
 /// (`column`: one periodic cell in x). The x-face velocities on a wall are
-/// zero.
+/// zero. A grid with a flat z only.
 pub fn tile_column(column: &Layout, x: &[f64], grid: &Layout) -> Vec<f64> {
     assert_eq!((column.nx, column.ny), (1, grid.ny));
+    assert_eq!(grid.nv, NV, "tile_column fills a grid with a flat z");
     let mut out = vec![0.0; grid.len()];
     for j in 0..grid.ny {
         let from = &x[column.idx(0, j, 0)..column.idx(0, j, 0) + NV];

@@ -48,7 +48,7 @@ impl Suspension {
 pub fn state_from_rows(layout: &Layout, phi_rows: &[f64], phi_pl: f64) -> Vec<f64> {
     let mut x = vec![0.0; layout.len()];
     for j in 0..layout.ny {
-        for i in 0..layout.nx {
+        for i in 0..layout.columns() {
             x[layout.idx(i, j, PHI)] = phi_rows[j];
             x[layout.idx(i, j, PHI_PL)] = phi_pl;
         }
