@@ -95,6 +95,9 @@ pub struct Numerics {
     // Regularisations of the discretisation (§2, §4, §6).
     /// Half-width of the smoothed upwind switch on the normal velocity [m/s].
     pub upwind_width: f64,
+    /// Half-width of the smoothed upwind switch of the fluid's content on
+    /// the fluid's normal velocity [m/s].
+    pub fluid_upwind_width: f64,
     /// Drag floor added to β_d, keeping the solid momentum regular in
     /// clear fluid [kg m^-3 s^-1].
     pub beta_floor: f64,
@@ -144,6 +147,7 @@ impl Default for Numerics {
             krylov_tolerance: 1e-10,
             krylov_max_iter: 100,
             upwind_width: 1e-9,
+            fluid_upwind_width: 1e-6,
             beta_floor: 1.0,
             dry_phi: 2e-3,
             dry_time: 1e-4,
@@ -303,6 +307,12 @@ impl Numerics {
             1000,
         ));
         check(real(&key("upwind_width"), self.upwind_width, 1e-15, 1e-3));
+        check(real(
+            &key("fluid_upwind_width"),
+            self.fluid_upwind_width,
+            1e-15,
+            1e-3,
+        ));
         check(real(&key("beta_floor"), self.beta_floor, 1e-6, 1e6));
         check(real(&key("dry_phi"), self.dry_phi, 0.0, 0.1));
         check(real(&key("dry_time"), self.dry_time, 1e-9, 1.0));

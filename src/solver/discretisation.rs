@@ -55,6 +55,13 @@ const WINDOW_ROWS: usize = 4;
 /// positivity correction of the upwind donor (docs/NUMERICS.md §6 item 4).
 const DONOR_EPS: f64 = 1e-12;
 
+/// Weight of the lower cell in an upwind donor smoothed over `width` at
+/// velocity `v`, w = ½ (1 + tanh(v / width)), and its derivative dw/dv.
+fn smoothed_upwind(v: f64, width: f64) -> (f64, f64) {
+    let t = (v / width).tanh();
+    (0.5 * (1.0 + t), 0.5 * (1.0 - t * t) / width)
+}
+
 /// A cell (i, j, k).
 type Cell = (usize, usize, usize);
 
@@ -96,6 +103,8 @@ pub struct Discretisation {
     pub ghost_pressure: f64,
     /// Velocity over which upwinding switches donor smoothly [m s^-1].
     pub upwind_width: f64,
+    /// The same for the fluid's content on the fluid velocity [m s^-1].
+    pub fluid_upwind_width: f64,
     /// The grid is one periodic column: x has a single cell that is its own
     /// neighbour, so every x-difference is identically zero and the terms
     /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
@@ -365,6 +374,7 @@ impl Discretisation {
         Discretisation {
             ghost_pressure: numerics.ghost_pressure_factor * closures.p_min,
             upwind_width: numerics.upwind_width,
+            fluid_upwind_width: numerics.fluid_upwind_width,
             beta_floor: numerics.beta_floor,
             dry_phi: numerics.dry_phi,
             dry_time: numerics.dry_time,
@@ -1435,39 +1445,59 @@ impl Discretisation {
     /// differentiable where a face velocity changes sign (a bed surface at
     /// rest), which a sharp switch turns into a chattering sliding mode.
     fn upwind_weight(&self, v: f64) -> (f64, f64) {
-        let t = (v / self.upwind_width).tanh();
-        (0.5 * (1.0 + t), 0.5 * (1.0 - t * t) / self.upwind_width)
+        smoothed_upwind(v, self.upwind_width)
     }
 
-    /// Donor fraction and the solid and fluid volume fluxes through a face of
-    /// area `area` (per unit span).
-    fn fluxes(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
-        let us = self.unknown(x, face.slot);
-        let uf = self.unknown(x, face.slot + 1);
-        let phi_lo = self.cell_var(x, face.lo, PHI);
-        let phi_hi = self.cell_var(x, face.hi, PHI);
-        let (w, dw) = self.upwind_weight(us.v);
-        // The smoothed donor w φ_lo + (1-w) φ_hi, less 2 w (1-w) |φ_lo - φ_hi|:
-        // the plain blend gives the downstream cell's content to the flux
-        // and drains an empty cell next to a full one where |u| ~ U_w; with
-        // the correction the flux out of a cell never exceeds |u| times its
-        // own content, and at u = 0 the donor is the emptier cell
-        // (docs/NUMERICS.md §6 item 4). |Δ| is smoothed at Δ = 0 on DONOR_EPS.
-        let diff = phi_lo.v - phi_hi.v;
+    /// The smoothed upwind donor of the contents `lo`, `hi` of a face's two
+    /// cells, at the face velocity `v`: w lo + (1-w) hi, less 2 w (1-w)
+    /// |lo - hi|. The plain blend gives the downstream cell's content to the
+    /// flux and drains an empty cell next to a full one where |v| ~ U_w;
+    /// with the correction the flux out of a cell never exceeds |v| times
+    /// its own content, and at v = 0 the donor is the emptier cell
+    /// (docs/NUMERICS.md §6 item 4). |Δ| is smoothed at Δ = 0 on DONOR_EPS.
+    fn donor(&self, lo: &Lin<1>, hi: &Lin<1>, v: &Lin<1>, width: f64) -> Lin<4> {
+        let (w, dw) = smoothed_upwind(v.v, width);
+        let diff = lo.v - hi.v;
         let root = (diff * diff + DONOR_EPS * DONOR_EPS).sqrt();
         let abs = root - DONOR_EPS;
         let d_abs = diff / root;
         let c = 2.0 * w * (1.0 - w);
         let dc = 2.0 * dw * (1.0 - 2.0 * w);
-        let mut phi = Lin::<4>::cst(w * phi_lo.v + (1.0 - w) * phi_hi.v - c * abs);
-        phi.grad(w - c * d_abs, &phi_lo)
-            .grad(1.0 - w + c * d_abs, &phi_hi)
-            .grad(dw * diff - dc * abs, &us);
-        let mut one_minus = Lin::<4>::cst(1.0);
-        one_minus.add(-1.0, &phi);
+        let mut d = Lin::<4>::cst(w * lo.v + (1.0 - w) * hi.v - c * abs);
+        d.grad(w - c * d_abs, lo)
+            .grad(1.0 - w + c * d_abs, hi)
+            .grad(dw * diff - dc * abs, v);
+        d
+    }
+
+    /// The solid and fluid volume fluxes through a face of area `area` (per
+    /// unit span). Each phase's content is upwinded on that phase's own
+    /// velocity, so that each flux is continuous where its velocity changes
+    /// sign. (The fluid's content upwinded on the solid velocity would jump
+    /// by Δφ u^f where u^s crosses zero with the fluid seeping through,
+    /// and make the mixture's constraint fold there: docs/NUMERICS.md §2.)
+    /// The fluid's switch is the wider one (`solver.fluid_upwind_width`):
+    /// its flux is nil wherever it switches, whatever the donor.
+    fn fluxes(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
+        let us = self.unknown(x, face.slot);
+        let uf = self.unknown(x, face.slot + 1);
+        let phi_lo = self.cell_var(x, face.lo, PHI);
+        let phi_hi = self.cell_var(x, face.hi, PHI);
+        let phi = self.donor(&phi_lo, &phi_hi, &us, self.upwind_width);
+        let fluid = |phi: &Lin<1>| {
+            let mut f = Lin::<1>::cst(1.0);
+            f.add(-1.0, phi);
+            f
+        };
+        let fluid_content = self.donor(
+            &fluid(&phi_lo),
+            &fluid(&phi_hi),
+            &uf,
+            self.fluid_upwind_width,
+        );
         let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
         fs.add_product(area, &phi, &us);
-        ff.add_product(area, &one_minus, &uf);
+        ff.add_product(area, &fluid_content, &uf);
         (fs, ff)
     }
 
@@ -1879,6 +1909,61 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Each phase is upwinded on its own velocity: where the solid velocity
+    /// at a bed surface changes sign with the fluid seeping up through it
+    /// (the top of the loose box's pile: φ 0.57 below, 0.35 above, u^f
+    /// 1.1e-5 m/s), the mixture flux changes by no more than the solid
+    /// flux's |Δu^s| φ. Upwinded on u^s, the fluid's content would make it
+    /// jump by (φ_lo - φ_hi) u^f = 2.4e-6 m/s within ±U_w, and the mixture's
+    /// constraint fold there. The same holds for the fluid's own switch.
+    #[test]
+    fn each_flux_is_continuous_where_its_velocity_changes_sign() {
+        let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
+        let d = Discretisation::new(
+            grid,
+            Closures::montella2021(),
+            [0.0, -9.81],
+            false,
+            &Numerics::default(),
+        );
+        let l = d.layout;
+        let face = d.y_face::<false>(0, 2, 0);
+        let (lo, hi) = (0.57, 0.35);
+        let fluxes = |us: f64, uf: f64| {
+            let mut x = vec![0.0; l.len()];
+            x[l.idx(0, 1, PHI)] = lo;
+            x[l.idx(0, 2, PHI)] = hi;
+            x[face.slot] = us;
+            x[face.slot + 1] = uf;
+            let at = At {
+                x: &x,
+                values_only: false,
+            };
+            let (fs, ff) = d.fluxes(at, &face, 1.0);
+            (fs.v, ff.v)
+        };
+        // u^s across ±10 U_w of the solid's switch.
+        let du = 10.0 * d.upwind_width;
+        let (s0, f0) = fluxes(-du, 1.1e-5);
+        let (s1, f1) = fluxes(du, 1.1e-5);
+        let change = (s1 + f1) - (s0 + f0);
+        assert!(
+            change.abs() <= 2.0 * du * lo * (1.0 + 1e-9),
+            "the mixture flux jumps by {change:e} as u^s crosses zero"
+        );
+        assert_eq!(f0, f1, "the fluid flux depends on u^s");
+        // u^f across ±10 U_f of the fluid's switch.
+        let du = 10.0 * d.fluid_upwind_width;
+        let (s0, f0) = fluxes(1.1e-5, -du);
+        let (s1, f1) = fluxes(1.1e-5, du);
+        assert_eq!(s0, s1, "the solid flux depends on u^f");
+        assert!(
+            (f1 - f0).abs() <= 2.0 * du * (1.0 - hi) * (1.0 + 1e-9),
+            "the fluid flux jumps by {:e} as u^f crosses zero",
+            f1 - f0
+        );
     }
 
     /// The coordinates of `place` on `grid`: faces or centres per axis.
