@@ -1870,10 +1870,9 @@ impl Place {
 mod tests {
     use super::*;
 
-    /// The donor never drains an empty cell: for every face velocity, the
-    /// flux out of a cell is at most |u| times that cell's content.
-    #[test]
-    fn the_smoothed_donor_never_drains_an_empty_cell() {
+    /// A column of four cells (φ_pl frozen) and the y-face between its
+    /// cells 1 and 2.
+    fn four_cells() -> (Discretisation, Face) {
         let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
         let d = Discretisation::new(
             grid,
@@ -1882,8 +1881,16 @@ mod tests {
             false,
             &Numerics::default(),
         );
-        let l = d.layout;
         let face = d.y_face::<false>(0, 2, 0);
+        (d, face)
+    }
+
+    /// The donor never drains an empty cell: for every face velocity, the
+    /// flux out of a cell is at most |u| times that cell's content.
+    #[test]
+    fn the_smoothed_donor_never_drains_an_empty_cell() {
+        let (d, face) = four_cells();
+        let l = d.layout;
         for (lo, hi) in [(0.5, 0.0), (0.0, 0.5), (0.5, 1e-8), (1e-8, 0.5), (0.3, 0.3)] {
             for k in -60..=60 {
                 let u = 1e-9 * (k as f64 / 10.0);
@@ -1920,16 +1927,8 @@ mod tests {
     /// constraint fold there. The same holds for the fluid's own switch.
     #[test]
     fn each_flux_is_continuous_where_its_velocity_changes_sign() {
-        let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
-        let d = Discretisation::new(
-            grid,
-            Closures::montella2021(),
-            [0.0, -9.81],
-            false,
-            &Numerics::default(),
-        );
+        let (d, face) = four_cells();
         let l = d.layout;
-        let face = d.y_face::<false>(0, 2, 0);
         let (lo, hi) = (0.57, 0.35);
         let fluxes = |us: f64, uf: f64| {
             let mut x = vec![0.0; l.len()];
