@@ -710,11 +710,13 @@ fn the_quick_loose_box_thins_upslope_piles_downslope_and_drives_a_return_flow() 
     let (mut mixture, mut grains, mut fluid_above) = (0.0, 0.0, 0.0);
     for j in 0..ny {
         let dy = g.y.width(j);
-        // The face's content as the scheme carries it: the donor cell's.
+        // The face's contents as the scheme carries them: each phase's
+        // donor cell on its own velocity.
         let (us, uf) = (x[l.idx(mid, j, US)], x[l.idx(mid, j, UF)]);
-        let donor = if us > 0.0 { mid - 1 } else { mid };
-        let phi = x[l.idx(donor, j, PHI)];
-        mixture += (phi * us + (1.0 - phi) * uf) * dy;
+        let donor = |u: f64| if u > 0.0 { mid - 1 } else { mid };
+        let phi = x[l.idx(donor(us), j, PHI)];
+        let fluid = 1.0 - x[l.idx(donor(uf), j, PHI)];
+        mixture += (phi * us + fluid * uf) * dy;
         grains += phi * us * dy;
         if g.y.centre(j) > h(mid) + 1e-3 {
             fluid_above += uf * dy;

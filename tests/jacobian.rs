@@ -120,8 +120,8 @@ fn check(d: &Discretisation, what: &str) {
             _ => 1e-11,
         };
         // Central differences at h and h/2, Richardson-extrapolated: the
-        // smoothed switches (upwind donor, 1e-9 m/s wide) have large third
-        // derivatives where a velocity sits inside their width.
+        // smoothed switches (the solid's upwind donor, 1e-9 m/s wide) have
+        // large third derivatives where a velocity sits inside their width.
         let mut central = |h: f64| -> Vec<f64> {
             let mut xp = x.clone();
             xp[k] += h;
