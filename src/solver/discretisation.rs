@@ -1476,8 +1476,9 @@ impl Discretisation {
     /// sign. (The fluid's content upwinded on the solid velocity would jump
     /// by Δφ u^f where u^s crosses zero with the fluid seeping through,
     /// and make the mixture's constraint fold there: docs/NUMERICS.md §2.)
-    /// The fluid's switch is the wider one (`solver.fluid_upwind_width`):
-    /// its flux is nil wherever it switches, whatever the donor.
+    /// The fluid's switch is the wider one (`solver.fluid_upwind_width`,
+    /// U_f): where it switches, |u^f| ≲ U_f, the donor only shares a flux
+    /// of that size between the two contents.
     fn fluxes(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
         let us = self.unknown(x, face.slot);
         let uf = self.unknown(x, face.slot + 1);
