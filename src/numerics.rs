@@ -98,6 +98,11 @@ pub struct Numerics {
     /// Half-width of the smoothed upwind switch of the fluid's content on
     /// the fluid's normal velocity [m/s].
     pub fluid_upwind_width: f64,
+    /// Order of the grains' and the fluid's contents on the faces along the
+    /// bed (x, and z on a 3-D grid): 1, the donor cell; 2, the donor
+    /// cell's limited linear reconstruction (§2). The bed-normal faces (y)
+    /// always take the donor cell.
+    pub along_bed_order: usize,
     /// Drag floor added to β_d, keeping the solid momentum regular in
     /// clear fluid [kg m^-3 s^-1].
     pub beta_floor: f64,
@@ -148,6 +153,7 @@ impl Default for Numerics {
             krylov_max_iter: 100,
             upwind_width: 1e-9,
             fluid_upwind_width: 1e-6,
+            along_bed_order: 2,
             beta_floor: 1.0,
             dry_phi: 2e-3,
             dry_time: 1e-4,
@@ -313,6 +319,7 @@ impl Numerics {
             1e-15,
             1e-3,
         ));
+        check(integer(&key("along_bed_order"), self.along_bed_order, 1, 2));
         check(real(&key("beta_floor"), self.beta_floor, 1e-6, 1e6));
         check(real(&key("dry_phi"), self.dry_phi, 0.0, 0.1));
         check(real(&key("dry_time"), self.dry_time, 1e-9, 1.0));

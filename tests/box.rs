@@ -706,20 +706,17 @@ fn the_quick_loose_box_thins_upslope_piles_downslope_and_drives_a_return_flow() 
         .expect("fluid above the pile");
     let pile = x[l.idx(nx - 1, 0, P)] - x[l.idx(nx - 1, above, P)];
     assert!(pile > 0.0, "p in the pile {pile} Pa");
-    // Through the mid-length x-face (the left face of column `mid`).
+    // Through the mid-length x-face (the left face of column `mid`), with
+    // the face contents the scheme carries.
+    let d = tilted(&sim, g.clone(), &sim.case.solver);
     let (mut mixture, mut grains, mut fluid_above) = (0.0, 0.0, 0.0);
     for j in 0..ny {
         let dy = g.y.width(j);
-        // The face's contents as the scheme carries them: each phase's
-        // donor cell on its own velocity.
-        let (us, uf) = (x[l.idx(mid, j, US)], x[l.idx(mid, j, UF)]);
-        let donor = |u: f64| if u > 0.0 { mid - 1 } else { mid };
-        let phi = x[l.idx(donor(us), j, PHI)];
-        let fluid = 1.0 - x[l.idx(donor(uf), j, PHI)];
-        mixture += (phi * us + fluid * uf) * dy;
-        grains += phi * us * dy;
+        let (solid, fluid) = d.x_face_fluxes(x, mid, j, 0);
+        mixture += (solid + fluid) * dy;
+        grains += solid * dy;
         if g.y.centre(j) > h(mid) + 1e-3 {
-            fluid_above += uf * dy;
+            fluid_above += x[l.idx(mid, j, UF)] * dy;
         }
     }
     assert!(grains > 0.0, "grains flow down the slope: {grains}");

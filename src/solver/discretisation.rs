@@ -55,6 +55,29 @@ const WINDOW_ROWS: usize = 4;
 /// positivity correction of the upwind donor (docs/NUMERICS.md §6 item 4).
 const DONOR_EPS: f64 = 1e-12;
 
+/// Change scale [-] below which the limiter of the along-bed reconstruction
+/// is smoothed (docs/NUMERICS.md §2, "Face contents").
+const LIMITER_EPS: f64 = 1e-9;
+
+/// The limited change of a content over its cell, from its changes towards
+/// the upstream cell (`a`) and towards the face's other cell (`b`), both
+/// over one width of the cell: L = m(ab) (a + b) / (a² + b² + ε²), with
+/// m(q) = ½ (q + √(q² + ε⁴)) a smoothed max(q, 0). For ab ≫ ε² this is van
+/// Albada's limiter, |L| ≤ 1.21 min(|a|, |b|), L = a where a = b; for
+/// ab < 0 (the cell an extremum) it vanishes, so the reconstruction makes
+/// no new extrema. Smooth everywhere, for Newton. Returns (L, ∂L/∂a, ∂L/∂b).
+fn limited_change(a: f64, b: f64) -> (f64, f64, f64) {
+    let (e2, q) = (LIMITER_EPS * LIMITER_EPS, a * b);
+    let root = (q * q + e2 * e2).sqrt();
+    let (m, dm) = (0.5 * (q + root), 0.5 * (1.0 + q / root));
+    let den = a * a + b * b + e2;
+    let num = m * (a + b);
+    let l = num / den;
+    let da = (dm * b * (a + b) + m) / den - l * 2.0 * a / den;
+    let db = (dm * a * (a + b) + m) / den - l * 2.0 * b / den;
+    (l, da, db)
+}
+
 /// Weight of the lower cell in an upwind donor smoothed over `width` at
 /// velocity `v`, w = ½ (1 + tanh(v / width)), and its derivative dw/dv.
 fn smoothed_upwind(v: f64, width: f64) -> (f64, f64) {
@@ -105,6 +128,9 @@ pub struct Discretisation {
     pub upwind_width: f64,
     /// The same for the fluid's content on the fluid velocity [m s^-1].
     pub fluid_upwind_width: f64,
+    /// Order of the face contents along the bed (x, z): 1, the donor cell;
+    /// 2, its limited linear reconstruction (`solver.along_bed_order`).
+    pub along_bed_order: usize,
     /// The grid is one periodic column: x has a single cell that is its own
     /// neighbour, so every x-difference is identically zero and the terms
     /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
@@ -375,6 +401,7 @@ impl Discretisation {
             ghost_pressure: numerics.ghost_pressure_factor * closures.p_min,
             upwind_width: numerics.upwind_width,
             fluid_upwind_width: numerics.fluid_upwind_width,
+            along_bed_order: numerics.along_bed_order,
             beta_floor: numerics.beta_floor,
             dry_phi: numerics.dry_phi,
             dry_time: numerics.dry_time,
@@ -1455,7 +1482,13 @@ impl Discretisation {
     /// with the correction the flux out of a cell never exceeds |v| times
     /// its own content, and at v = 0 the donor is the emptier cell
     /// (docs/NUMERICS.md §6 item 4). |Δ| is smoothed at Δ = 0 on DONOR_EPS.
-    fn donor(&self, lo: &Lin<1>, hi: &Lin<1>, v: &Lin<1>, width: f64) -> Lin<4> {
+    fn donor<const A: usize, const B: usize>(
+        &self,
+        lo: &Lin<A>,
+        hi: &Lin<A>,
+        v: &Lin<1>,
+        width: f64,
+    ) -> Lin<B> {
         let (w, dw) = smoothed_upwind(v.v, width);
         let diff = lo.v - hi.v;
         let root = (diff * diff + DONOR_EPS * DONOR_EPS).sqrt();
@@ -1463,11 +1496,45 @@ impl Discretisation {
         let d_abs = diff / root;
         let c = 2.0 * w * (1.0 - w);
         let dc = 2.0 * dw * (1.0 - 2.0 * w);
-        let mut d = Lin::<4>::cst(w * lo.v + (1.0 - w) * hi.v - c * abs);
+        let mut d = Lin::<B>::cst(w * lo.v + (1.0 - w) * hi.v - c * abs);
         d.grad(w - c * d_abs, lo)
             .grad(1.0 - w + c * d_abs, hi)
             .grad(dw * diff - dc * abs, v);
         d
+    }
+
+    /// Width along `dir` of cell `c`.
+    fn width_along(&self, dir: Dir, (i, j, k): Cell) -> f64 {
+        match dir {
+            Dir::X => self.grid.x.width(i),
+            Dir::Y => self.grid.y.width(j),
+            Dir::Z => self.grid.z.width(k),
+        }
+    }
+
+    /// The solid fraction of cell `c` reconstructed on its face towards
+    /// the face's other cell `d`, which lies `step` (±1) from it along the
+    /// bed axis `dir`: φ_c + ½ L(a, b) ([`limited_change`]), with a and b
+    /// the changes from the cell beyond c (upstream of the face) to c and
+    /// from c to d, each scaled to one width of c. At a wall (no cell
+    /// beyond c) it is φ_c: first order there.
+    fn reconstructed(&self, x: At<'_>, dir: Dir, c: Cell, d: Cell, step: isize) -> Lin<4> {
+        let own = self.cell_var(x, c, PHI);
+        let mut q = Lin::<4>::cst(own.v);
+        let Some(u) = self.beyond(dir, c, -step) else {
+            q.grad(1.0, &own);
+            return q;
+        };
+        let (up, down) = (self.cell_var(x, u, PHI), self.cell_var(x, d, PHI));
+        let wc = self.width_along(dir, c);
+        let sa = 2.0 * wc / (wc + self.width_along(dir, u));
+        let sb = 2.0 * wc / (wc + self.width_along(dir, d));
+        let (l, da, db) = limited_change((own.v - up.v) * sa, (down.v - own.v) * sb);
+        q.v += 0.5 * l;
+        q.grad(1.0 + 0.5 * (da * sa - db * sb), &own)
+            .grad(-0.5 * da * sa, &up)
+            .grad(0.5 * db * sb, &down);
+        q
     }
 
     /// The solid and fluid volume fluxes through a face of area `area` (per
@@ -1478,33 +1545,66 @@ impl Discretisation {
     /// and make the mixture's constraint fold there: docs/NUMERICS.md §2.)
     /// The fluid's switch is the wider one (`solver.fluid_upwind_width`,
     /// U_f): where it switches, |u^f| ≲ U_f, the donor only shares a flux
-    /// of that size between the two contents.
-    fn fluxes(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<8>, Lin<8>) {
-        let us = self.unknown(x, face.slot);
-        let uf = self.unknown(x, face.slot + 1);
-        let phi_lo = self.cell_var(x, face.lo, PHI);
-        let phi_hi = self.cell_var(x, face.hi, PHI);
-        let phi = self.donor(&phi_lo, &phi_hi, &us, self.upwind_width);
-        let fluid = |phi: &Lin<1>| {
-            let mut f = Lin::<1>::cst(1.0);
+    /// of that size between the two contents. On faces along the bed with
+    /// `along_bed_order` 2 the donor blends the two cells' reconstructed
+    /// contents ([`Discretisation::reconstructed`]) instead of their
+    /// averages; `N` is then 16, else 8 suffices.
+    fn fluxes<const N: usize>(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<N>, Lin<N>) {
+        fn fluid<const M: usize>(phi: &Lin<M>) -> Lin<M> {
+            let mut f = Lin::<M>::cst(1.0);
             f.add(-1.0, phi);
             f
-        };
-        let fluid_content = self.donor(
-            &fluid(&phi_lo),
-            &fluid(&phi_hi),
-            &uf,
-            self.fluid_upwind_width,
-        );
+        }
+        let us = self.unknown(x, face.slot);
+        let uf = self.unknown(x, face.slot + 1);
         let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
-        fs.add_product(area, &phi, &us);
-        ff.add_product(area, &fluid_content, &uf);
+        if face.dir != Dir::Y && self.along_bed_order == 2 {
+            let lo = self.reconstructed(x, face.dir, face.lo, face.hi, 1);
+            let hi = self.reconstructed(x, face.dir, face.hi, face.lo, -1);
+            let phi: Lin<8> = self.donor(&lo, &hi, &us, self.upwind_width);
+            let fluid_content: Lin<8> =
+                self.donor(&fluid(&lo), &fluid(&hi), &uf, self.fluid_upwind_width);
+            fs.add_product(area, &phi, &us);
+            ff.add_product(area, &fluid_content, &uf);
+        } else {
+            let phi_lo = self.cell_var(x, face.lo, PHI);
+            let phi_hi = self.cell_var(x, face.hi, PHI);
+            let phi: Lin<4> = self.donor(&phi_lo, &phi_hi, &us, self.upwind_width);
+            let fluid_content: Lin<4> = self.donor(
+                &fluid(&phi_lo),
+                &fluid(&phi_hi),
+                &uf,
+                self.fluid_upwind_width,
+            );
+            fs.add_product(area, &phi, &us);
+            ff.add_product(area, &fluid_content, &uf);
+        }
         (fs, ff)
     }
 
+    /// The solid and fluid volume fluxes per unit area [m/s] through x-face
+    /// `f` (the left face of column f) in row j, layer k of state `x`, as
+    /// the mass and mixture equations carry them (positive down the slope).
+    pub fn x_face_fluxes(&self, x: &[f64], f: usize, j: usize, k: usize) -> (f64, f64) {
+        let face = self.x_face::<false>(f, j, k);
+        let at = At {
+            x,
+            values_only: true,
+        };
+        let (fs, ff) = self.fluxes::<16>(at, &face, 1.0);
+        (fs.v, ff.v)
+    }
+
     /// Emits the mass and mixture contributions of one face to its cells.
-    fn face_fluxes<S: Sink>(&self, x: At<'_>, face: &Face, area: f64, r: &mut [f64], sink: &mut S) {
-        let (fs, ff) = self.fluxes(x, face, area);
+    fn face_fluxes<S: Sink, const N: usize>(
+        &self,
+        x: At<'_>,
+        face: &Face,
+        area: f64,
+        r: &mut [f64],
+        sink: &mut S,
+    ) {
+        let (fs, ff) = self.fluxes::<N>(x, face, area);
         let mut mix = fs;
         mix.add(1.0, &ff);
         for (cell, sign) in [(face.lo, 1.0), (face.hi, -1.0)] {
@@ -1720,7 +1820,7 @@ impl Discretisation {
                     // In a flat x the flux leaves and enters the same cell.
                     if !self.flat_x {
                         let area = gy.width(j) * gz.width(k);
-                        self.face_fluxes(x, &face, area, r, sink);
+                        self.face_fluxes::<S, 16>(x, &face, area, r, sink);
                     }
                 }
             }
@@ -1733,7 +1833,7 @@ impl Discretisation {
                     let face = self.y_face::<D3>(i, g, k);
                     self.momentum::<S, D3>(x, bdf, ws, &face, r, sink);
                     let area = gx.width(i) * gz.width(k);
-                    self.face_fluxes(x, &face, area, r, sink);
+                    self.face_fluxes::<S, 8>(x, &face, area, r, sink);
                 }
             }
         }
@@ -1747,7 +1847,7 @@ impl Discretisation {
                         let face = self.z_face(i, j, e);
                         self.momentum::<S, D3>(x, bdf, ws, &face, r, sink);
                         let area = gx.width(i) * gy.width(j);
-                        self.face_fluxes(x, &face, area, r, sink);
+                        self.face_fluxes::<S, 16>(x, &face, area, r, sink);
                     }
                 }
             }
@@ -1903,7 +2003,7 @@ mod tests {
                     x: &x,
                     values_only: false,
                 };
-                let (fs, _) = d.fluxes(at, &face, 1.0);
+                let (fs, _) = d.fluxes::<8>(at, &face, 1.0);
                 // fs > 0 carries grains up, out of the lower cell.
                 let out_of_lo = fs.v.max(0.0);
                 let out_of_hi = (-fs.v).max(0.0);
@@ -1941,7 +2041,7 @@ mod tests {
                 x: &x,
                 values_only: false,
             };
-            let (fs, ff) = d.fluxes(at, &face, 1.0);
+            let (fs, ff) = d.fluxes::<8>(at, &face, 1.0);
             (fs.v, ff.v)
         };
         // u^s across ±10 U_w of the solid's switch.
@@ -2073,6 +2173,96 @@ mod tests {
                     (out.v - want).abs() <= 1e-12 * want.abs(),
                     "{pair:?} {at:?}: {} vs {want}",
                     out.v
+                );
+            }
+        }
+    }
+
+    /// The along-bed limiter: van Albada's where the changes agree in sign
+    /// (L = a where a = b, |L| ≤ 1.21 min(|a|, |b|)), nil where the cell is
+    /// an extremum, and its partials those of finite differences.
+    #[test]
+    fn the_along_bed_limiter_is_van_albada_nil_at_extrema_and_differentiable() {
+        let pairs = [
+            (0.1, 0.1),
+            (-0.02, -0.02),
+            (0.1, 0.03),
+            (0.03, 0.1),
+            (0.2, -0.1),
+            (-1e-3, 4e-3),
+            (1e-10, 3e-10),
+            (0.0, 0.0),
+            (0.0, 0.05),
+        ];
+        for (a, b) in pairs {
+            let (l, da, db) = limited_change(a, b);
+            if a * b > 1e-12 {
+                assert!(l.abs() <= 1.21 * a.abs().min(b.abs()), "{a} {b}: {l}");
+                assert!(l * a > 0.0, "{a} {b}: {l} has the changes' sign");
+            } else if a * b < -1e-12 {
+                assert!(l.abs() < 1e-15, "{a} {b}: {l} at an extremum");
+            }
+            if a == b {
+                assert!((l - a).abs() <= 1e-6 * a.abs() + 1e-12, "{a}: {l}");
+            }
+            let e = 1e-7 * (a.abs() + b.abs()).max(1e-9);
+            let fd_a = (limited_change(a + e, b).0 - limited_change(a - e, b).0) / (2.0 * e);
+            let fd_b = (limited_change(a, b + e).0 - limited_change(a, b - e).0) / (2.0 * e);
+            assert!(
+                (da - fd_a).abs() <= 1e-5 * (1.0 + fd_a.abs()),
+                "{a} {b}: {da} {fd_a}"
+            );
+            assert!(
+                (db - fd_b).abs() <= 1e-5 * (1.0 + fd_b.abs()),
+                "{a} {b}: {db} {fd_b}"
+            );
+        }
+    }
+
+    /// The along-bed contents are second order: on a graded row of walled
+    /// cells with φ linear in x, the grains' flux through an interior face
+    /// carries φ at the face (to round-off), where the donor cell carries
+    /// φ at the upstream cell's centre; next to a wall it is the donor.
+    #[test]
+    fn along_bed_contents_are_exact_on_a_linear_profile() {
+        let x_axis = Axis::graded_both_ends(7, 0.07, 3.0, false);
+        let grid = Grid::plane(x_axis.clone(), Axis::uniform(3, 3e-3, false));
+        for order in [1, 2] {
+            let numerics = Numerics {
+                along_bed_order: order,
+                ..Numerics::default()
+            };
+            let d = Discretisation::new(
+                grid.clone(),
+                Closures::montella2021(),
+                [3.0, -9.0],
+                true,
+                &numerics,
+            );
+            let l = d.layout;
+            let phi = |x: f64| 0.3 + 2.0 * x;
+            let mut x = vec![0.0; l.len()];
+            for i in 0..7 {
+                for j in 0..3 {
+                    x[l.idx(i, j, PHI)] = phi(x_axis.centre(i));
+                }
+            }
+            for (f, u) in [(1, 1e-4), (3, 1e-4), (3, -1e-4), (6, -1e-4)] {
+                for j in 0..3 {
+                    x[l.idx(f, j, US)] = u;
+                }
+                let (solid, _) = d.x_face_fluxes(&x, f, 1, 0);
+                let donor = if u > 0.0 { f - 1 } else { f };
+                let next_to_a_wall = (u > 0.0 && f == 1) || (u < 0.0 && f == 6);
+                let want = if order == 1 || next_to_a_wall {
+                    phi(x_axis.centre(donor))
+                } else {
+                    phi(x_axis.face(f))
+                };
+                assert!(
+                    (solid / u - want).abs() < 1e-9,
+                    "order {order}, face {f}, u {u}: {} against {want}",
+                    solid / u
                 );
             }
         }
