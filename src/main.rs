@@ -151,6 +151,10 @@ enum Command {
         /// cent.
         #[arg(long, value_name = "PERCENT")]
         within: Option<f64>,
+        /// Take the differences up to this time only (relative to the
+        /// reference's largest magnitude over the whole record) [s]
+        #[arg(long, value_name = "T")]
+        until: Option<f64>,
     },
     /// Benchmark: the φ0 = 0.592 figure-2 case, settling included, 250
     /// cells; or, with --case, any case as it stands (e.g. a Hele-Shaw box)
@@ -240,7 +244,8 @@ fn main() -> ExitCode {
             other,
             columns,
             within,
-        } => compare(&reference, &other, &columns, within),
+            until,
+        } => compare(&reference, &other, &columns, within, until),
     }
 }
 
@@ -739,7 +744,13 @@ fn plot(dir: &Path, out: Option<PathBuf>, with: &[PathBuf]) -> ExitCode {
     }
 }
 
-fn compare(reference: &Path, other: &Path, columns: &[String], within: Option<f64>) -> ExitCode {
+fn compare(
+    reference: &Path,
+    other: &Path,
+    columns: &[String],
+    within: Option<f64>,
+    until: Option<f64>,
+) -> ExitCode {
     let read = |dir: &Path| {
         let path = dir.join("timeseries.csv");
         std::fs::read_to_string(&path)
@@ -756,7 +767,7 @@ fn compare(reference: &Path, other: &Path, columns: &[String], within: Option<f6
     );
     let mut ok = true;
     for c in columns {
-        match dilatant::results::compare(&a, &b, c) {
+        match dilatant::results::compare(&a, &b, c, until) {
             Ok(d) => {
                 let pct = 100.0 * d.relative();
                 ok &= within.is_none_or(|w| pct <= w);

@@ -112,10 +112,17 @@ impl Difference {
 }
 
 /// Compares `column` of `b` with that of the reference `a` at the times
-/// (column `t`) both hold, equal to 1e-9 of the later one. A record with no
-/// common time, a missing column or a series that is zero throughout is an
-/// error naming it.
-pub fn compare(a: &Table, b: &Table, column: &str) -> Result<Difference, String> {
+/// (column `t`) both hold, equal to 1e-9 of the later one. With `until`,
+/// the difference is the largest at those times up to `until` (an early
+/// part of the record), still relative to the reference's largest
+/// magnitude over all of them. A record with no common time, a missing
+/// column or a series that is zero throughout is an error naming it.
+pub fn compare(
+    a: &Table,
+    b: &Table,
+    column: &str,
+    until: Option<f64>,
+) -> Result<Difference, String> {
     let (ta, tb) = (a.col("t"), b.col("t"));
     let (ya, yb) = (a.col(column), b.col(column));
     if ya.is_empty() || yb.is_empty() {
@@ -128,7 +135,7 @@ pub fn compare(a: &Table, b: &Table, column: &str) -> Result<Difference, String>
         difference: 0.0,
         at: f64::NAN,
     };
-    let mut k = 0;
+    let (mut k, mut compared) = (0, 0);
     for (i, &t) in ta.iter().enumerate() {
         while k < tb.len() && tb[k] < t - 1e-9 * t.abs().max(tb[k].abs()) {
             k += 1;
@@ -141,6 +148,10 @@ pub fn compare(a: &Table, b: &Table, column: &str) -> Result<Difference, String>
         }
         d.samples += 1;
         d.largest = d.largest.max(ya[i].abs());
+        if until.is_some_and(|end| t > end) {
+            continue;
+        }
+        compared += 1;
         let diff = (ya[i] - yb[k]).abs();
         // A value missing from the other record (NaN) is the largest difference.
         if diff.is_nan() || diff > d.difference {
@@ -150,6 +161,12 @@ pub fn compare(a: &Table, b: &Table, column: &str) -> Result<Difference, String>
     }
     if d.samples == 0 {
         return Err("the records share no sample time".into());
+    }
+    if compared == 0 {
+        let end = until.unwrap_or(f64::NAN);
+        return Err(format!(
+            "the records share no sample time up to t = {end} s"
+        ));
     }
     if d.largest == 0.0 {
         return Err(format!("`{column}` of the reference is zero throughout"));
@@ -301,14 +318,26 @@ mod tests {
         // b samples every half second and from t = 1 only; it differs by
         // 0.5 at t = 2 and by 0.25 elsewhere.
         let b = Table::parse("t,u\n1,2.25\n1.5,9\n2,-3.5\n2.5,9\n3,0.75\n");
-        let d = compare(&a, &b, "u").unwrap();
+        let d = compare(&a, &b, "u", None).unwrap();
         assert_eq!(
             (d.samples, d.largest, d.difference, d.at),
             (3, 4.0, 0.5, 2.0)
         );
         assert_eq!(d.relative(), 0.125);
-        assert!(compare(&a, &b, "p").unwrap_err().contains("`p`"));
+        assert!(compare(&a, &b, "p", None).unwrap_err().contains("`p`"));
         let c = Table::parse("t,u\n7,1\n");
-        assert!(compare(&a, &c, "u").unwrap_err().contains("no sample time"));
+        assert!(
+            compare(&a, &c, "u", None)
+                .unwrap_err()
+                .contains("no sample time")
+        );
+        // Up to t = 1.5 only the sample at 1 s counts, against the whole
+        // record's largest magnitude.
+        let early = compare(&a, &b, "u", Some(1.5)).unwrap();
+        assert_eq!(
+            (early.largest, early.difference, early.at),
+            (4.0, 0.25, 1.0)
+        );
+        assert!(compare(&a, &b, "u", Some(0.5)).is_err());
     }
 }
