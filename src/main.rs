@@ -152,7 +152,7 @@ enum Command {
         #[arg(long, value_name = "PERCENT")]
         within: Option<f64>,
         /// Take the differences up to this time only (relative to the
-        /// reference's largest magnitude over the whole record) [s]
+        /// reference's largest magnitude over all the common samples) [s]
         #[arg(long, value_name = "T")]
         until: Option<f64>,
     },
@@ -765,6 +765,9 @@ fn compare(
         "{:<16} {:>8} {:>13} {:>13} {:>9} {:>10}",
         "column", "samples", "largest |a|", "max |a - b|", "relative", "at t [s]"
     );
+    if let Some(end) = until {
+        println!("(differences up to t = {end} s)");
+    }
     let mut ok = true;
     for c in columns {
         match dilatant::results::compare(&a, &b, c, until) {

@@ -123,6 +123,9 @@ pub fn compare(
     column: &str,
     until: Option<f64>,
 ) -> Result<Difference, String> {
+    if let Some(end) = until.filter(|end| !end.is_finite()) {
+        return Err(format!("--until {end} is not a finite time"));
+    }
     let (ta, tb) = (a.col("t"), b.col("t"));
     let (ya, yb) = (a.col(column), b.col(column));
     if ya.is_empty() || yb.is_empty() {
@@ -148,7 +151,7 @@ pub fn compare(
         }
         d.samples += 1;
         d.largest = d.largest.max(ya[i].abs());
-        if until.is_some_and(|end| t > end) {
+        if until.is_some_and(|end| t > end + 1e-9 * end.abs()) {
             continue;
         }
         compared += 1;
@@ -165,7 +168,7 @@ pub fn compare(
     if compared == 0 {
         let end = until.unwrap_or(f64::NAN);
         return Err(format!(
-            "the records share no sample time up to t = {end} s"
+            "the records share no sample time up to t = {end} s (the first is later)"
         ));
     }
     if d.largest == 0.0 {
@@ -339,5 +342,6 @@ mod tests {
             (4.0, 0.25, 1.0)
         );
         assert!(compare(&a, &b, "u", Some(0.5)).is_err());
+        assert!(compare(&a, &b, "u", Some(f64::NAN)).is_err());
     }
 }
