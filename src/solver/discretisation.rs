@@ -64,8 +64,9 @@ const LIMITER_EPS: f64 = 1e-9;
 /// over one width of the cell: L = m(ab) (a + b) / (a² + b² + ε²), with
 /// m(q) = ½ (q + √(q² + ε⁴)) a smoothed max(q, 0). For ab ≫ ε² this is van
 /// Albada's limiter, |L| ≤ 1.21 min(|a|, |b|), L = a where a = b; for
-/// ab < 0 (the cell an extremum) it vanishes, so the reconstruction makes
-/// no new extrema. Smooth everywhere, for Newton. Returns (L, ∂L/∂a, ∂L/∂b).
+/// ab < 0 (the cell an extremum) it vanishes. Where |a|, |b| ≲ ε it is the
+/// central (a + b)/2, a change of O(ε) in the contents of empty cells.
+/// Smooth everywhere, for Newton. Returns (L, ∂L/∂a, ∂L/∂b).
 fn limited_change(a: f64, b: f64) -> (f64, f64, f64) {
     let (e2, q) = (LIMITER_EPS * LIMITER_EPS, a * b);
     let root = (q * q + e2 * e2).sqrt();
@@ -1476,7 +1477,8 @@ impl Discretisation {
     }
 
     /// The smoothed upwind donor of the contents `lo`, `hi` of a face's two
-    /// cells, at the face velocity `v`: w lo + (1-w) hi, less 2 w (1-w)
+    /// cells (their own, or reconstructed on the face), at the face
+    /// velocity `v`: w lo + (1-w) hi, less 2 w (1-w)
     /// |lo - hi|. The plain blend gives the downstream cell's content to the
     /// flux and drains an empty cell next to a full one where |v| ~ U_w;
     /// with the correction the flux out of a cell never exceeds |v| times
@@ -1547,8 +1549,10 @@ impl Discretisation {
     /// U_f): where it switches, |u^f| ≲ U_f, the donor only shares a flux
     /// of that size between the two contents. On faces along the bed with
     /// `along_bed_order` 2 the donor blends the two cells' reconstructed
-    /// contents ([`Discretisation::reconstructed`]) instead of their
-    /// averages; `N` is then 16, else 8 suffices.
+    /// contents on the face ([`Discretisation::reconstructed`]), else the
+    /// cells' own. Each flux then holds up to 8 partials (4 with the cells'
+    /// own contents), so the mixture flux of [`Discretisation::face_fluxes`]
+    /// needs `N` = 16 on those faces.
     fn fluxes<const N: usize>(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<N>, Lin<N>) {
         fn fluid<const M: usize>(phi: &Lin<M>) -> Lin<M> {
             let mut f = Lin::<M>::cst(1.0);
@@ -1585,6 +1589,8 @@ impl Discretisation {
     /// The solid and fluid volume fluxes per unit area [m/s] through x-face
     /// `f` (the left face of column f) in row j, layer k of state `x`, as
     /// the mass and mixture equations carry them (positive down the slope).
+    /// `f` must be an interior face (it panics on a wall face); on a single
+    /// periodic column the equations carry no x-flux, whatever this gives.
     pub fn x_face_fluxes(&self, x: &[f64], f: usize, j: usize, k: usize) -> (f64, f64) {
         let face = self.x_face::<false>(f, j, k);
         let at = At {
