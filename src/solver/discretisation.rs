@@ -1554,35 +1554,40 @@ impl Discretisation {
     /// own contents), so the mixture flux of [`Discretisation::face_fluxes`]
     /// needs `N` = 16 on those faces.
     fn fluxes<const N: usize>(&self, x: At<'_>, face: &Face, area: f64) -> (Lin<N>, Lin<N>) {
-        fn fluid<const M: usize>(phi: &Lin<M>) -> Lin<M> {
-            let mut f = Lin::<M>::cst(1.0);
-            f.add(-1.0, phi);
-            f
-        }
         let us = self.unknown(x, face.slot);
         let uf = self.unknown(x, face.slot + 1);
-        let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
         if face.dir != Dir::Y && self.along_bed_order == 2 {
             let lo = self.reconstructed(x, face.dir, face.lo, face.hi, 1);
             let hi = self.reconstructed(x, face.dir, face.hi, face.lo, -1);
-            let phi: Lin<8> = self.donor(&lo, &hi, &us, self.upwind_width);
-            let fluid_content: Lin<8> =
-                self.donor(&fluid(&lo), &fluid(&hi), &uf, self.fluid_upwind_width);
-            fs.add_product(area, &phi, &us);
-            ff.add_product(area, &fluid_content, &uf);
+            self.carried::<4, 8, N>(&lo, &hi, &us, &uf, area)
         } else {
-            let phi_lo = self.cell_var(x, face.lo, PHI);
-            let phi_hi = self.cell_var(x, face.hi, PHI);
-            let phi: Lin<4> = self.donor(&phi_lo, &phi_hi, &us, self.upwind_width);
-            let fluid_content: Lin<4> = self.donor(
-                &fluid(&phi_lo),
-                &fluid(&phi_hi),
-                &uf,
-                self.fluid_upwind_width,
-            );
-            fs.add_product(area, &phi, &us);
-            ff.add_product(area, &fluid_content, &uf);
+            let lo = self.cell_var(x, face.lo, PHI);
+            let hi = self.cell_var(x, face.hi, PHI);
+            self.carried::<1, 4, N>(&lo, &hi, &us, &uf, area)
         }
+    }
+
+    /// The solid and fluid fluxes through a face of area `area` whose two
+    /// cells offer the solid contents `lo`, `hi` (capacity `A`): each
+    /// phase's donor on its own velocity (capacity `C`), times it.
+    fn carried<const A: usize, const C: usize, const N: usize>(
+        &self,
+        lo: &Lin<A>,
+        hi: &Lin<A>,
+        us: &Lin<1>,
+        uf: &Lin<1>,
+        area: f64,
+    ) -> (Lin<N>, Lin<N>) {
+        let fluid = |phi: &Lin<A>| {
+            let mut f = Lin::<A>::cst(1.0);
+            f.add(-1.0, phi);
+            f
+        };
+        let phi: Lin<C> = self.donor(lo, hi, us, self.upwind_width);
+        let fluid_content: Lin<C> = self.donor(&fluid(lo), &fluid(hi), uf, self.fluid_upwind_width);
+        let (mut fs, mut ff) = (Lin::cst(0.0), Lin::cst(0.0));
+        fs.add_product(area, &phi, us);
+        ff.add_product(area, &fluid_content, uf);
         (fs, ff)
     }
 
