@@ -563,6 +563,24 @@ impl SparseLu {
         }
     }
 
+    /// x ≈ A⁻¹ v by one application of [`Method::Columns`]'s sweep to the
+    /// unscaled `v`, its column blocks factored from the current matrix:
+    /// the preconditioner alone, for studies of it
+    /// (`examples/sweep_spectrum.rs`). The row scaling ([`Self::row_scale`])
+    /// is that of the current matrix afterwards.
+    pub fn column_sweep(&mut self, v: &[f64], x: &mut [f64]) -> Result<(), LinearError> {
+        if !matches!(self.method, Method::Columns { .. }) {
+            return Err(LinearError::Sparse(
+                "the column sweep needs Method::Columns".into(),
+            ));
+        }
+        self.merge_extra();
+        self.equilibrate()?;
+        self.factor_columns()?;
+        self.column_sweeps(v, x);
+        Ok(())
+    }
+
     /// v ← M⁻¹ v ≈ (R A)⁻¹ v, the preconditioner of the method, for a
     /// row-scaled residual v (R the current row scaling).
     fn precondition(&mut self, v: &mut [f64]) {
@@ -987,5 +1005,63 @@ mod tests {
             (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
             (4, 2)
         );
+    }
+
+    /// The sweep alone: exact on one column (its banded factors), a
+    /// contraction on two coupled columns (one symmetric sweep removes
+    /// most of the error), refused for another method.
+    #[test]
+    fn the_column_sweep_alone_is_the_preconditioner() {
+        for nx in [1, 2] {
+            let ny = 3;
+            let n = nx * ny * NV;
+            let assemble = |a: &mut SparseLu| {
+                a.clear();
+                for k in 0..n {
+                    a.add(k, k as u32, 4.0 + (k % 5) as f64);
+                    let (b, v) = (k / NV, k % NV);
+                    let (i, j) = (b % nx, b / nx);
+                    if nx == 2 {
+                        a.add(k, ((j * nx + (1 - i)) * NV + v) as u32, -0.5);
+                    }
+                    if j + 1 < ny {
+                        a.add(k, (k + nx * NV) as u32, -1.0);
+                        a.add(k + nx * NV, k as u32, -0.5);
+                    }
+                }
+            };
+            let mut c = SparseLu::new(
+                n,
+                Method::Columns {
+                    nx,
+                    ny,
+                    tolerance: 1e-12,
+                    max_iterations: 10,
+                },
+            );
+            let mut d = SparseLu::new(n, Method::Direct);
+            assemble(&mut c);
+            assemble(&mut d);
+            let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+            let mut want = rhs.clone();
+            d.solve(&mut want).unwrap();
+            let mut x = vec![0.0; n];
+            c.column_sweep(&rhs, &mut x).unwrap();
+            let err = x
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            let big = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if nx == 1 {
+                assert!(err <= 1e-13 * big, "one column: {err:e} of {big:e}");
+            } else {
+                assert!(
+                    err > 1e-6 * big && err < 0.2 * big,
+                    "two columns: {err:e} of {big:e}"
+                );
+            }
+            assert!(d.column_sweep(&rhs, &mut x).is_err());
+        }
     }
 }
