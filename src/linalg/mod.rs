@@ -41,6 +41,22 @@ impl LinearSolver {
         }
     }
 
+    /// The sparse solver's direct-solve spell ([`SparseLu::spell`]); none
+    /// for a column.
+    pub fn spell(&self) -> (usize, usize) {
+        match self {
+            LinearSolver::Column(_) => (0, 0),
+            LinearSolver::Sparse(s) => s.spell(),
+        }
+    }
+
+    /// Restores [`LinearSolver::spell`] (nothing for a column).
+    pub fn set_spell(&mut self, spell: (usize, usize)) {
+        if let LinearSolver::Sparse(s) = self {
+            s.set_spell(spell);
+        }
+    }
+
     /// Solves J x = b in place.
     pub fn solve(&mut self, b: &mut [f64]) -> Result<(), LinearError> {
         match self {

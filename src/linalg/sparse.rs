@@ -20,8 +20,9 @@
 //!   preconditioned by a symmetric block Gauss–Seidel sweep over the
 //!   current Jacobian's x-columns (forward along x, then back), each column
 //!   solved exactly by the banded LU of the 1-D path; solved directly when
-//!   it does not converge, and the next `DIRECT_SPELL` systems too
-//!   before the sweep is tried again.
+//!   it does not converge, and after repeated failures a spell of the
+//!   next systems too (0, 1, 2, 4, … up to `DIRECT_SPELL`) before the
+//!   sweep is tried again.
 //!
 //! Every preconditioner maps a row-scaled residual r to M⁻¹ r ≈ (R A)⁻¹ r =
 //! A⁻¹ R⁻¹ r, so that R A M⁻¹ ≈ I whatever the rows' scales (docs/NUMERICS.md
@@ -122,6 +123,8 @@ pub struct SparseLu {
     /// Solves of [`Method::Columns`] left to be solved directly after the
     /// sweep failed.
     direct_spell: usize,
+    /// The length of the spell after the sweep's next failure.
+    next_spell: usize,
     pub stats: SparseStats,
 }
 
@@ -279,10 +282,13 @@ impl WindowedSink for SparseLu {
     }
 }
 
-/// Solves of [`Method::Columns`] done directly after the sweep failed,
-/// before the sweep is tried again: where one sweep is a poor inverse
-/// (columns coupled as strongly as the cells within one, as in a narrow
-/// periodic row) every solve would otherwise fail first.
+/// The longest spell of [`Method::Columns`] solves done directly after the
+/// sweep failed, before the sweep is tried again. A failure right after a
+/// spell doubles the next spell (0, 1, 2, 4, … up to this), a sweep that
+/// converges ends the doubling: where one sweep is a poor inverse (columns
+/// coupled as strongly as the cells within one, as in a narrow periodic
+/// row) every solve would otherwise fail first, while a large box whose
+/// sweep fails now and then pays one factorisation a failure.
 const DIRECT_SPELL: usize = 32;
 
 /// Entries of the pattern per task of the merge of a parallel assembly.
@@ -329,6 +335,7 @@ impl SparseLu {
             entries_before: vec![0; n + 1],
             trail: Trail::default(),
             direct_spell: 0,
+            next_spell: 0,
             stats: SparseStats::default(),
         }
     }
@@ -341,6 +348,19 @@ impl SparseLu {
     /// Entries of the pattern.
     pub fn nonzeros(&self) -> usize {
         self.row_idx.len()
+    }
+
+    /// The direct-solve spell of [`Method::Columns`]: (solves left in it,
+    /// the length of the next), for a checkpoint.
+    pub fn spell(&self) -> (usize, usize) {
+        (self.direct_spell, self.next_spell)
+    }
+
+    /// Restores [`Self::spell`] from a checkpoint, so that a resumed run
+    /// solves its next systems as the uninterrupted one does.
+    pub fn set_spell(&mut self, (left, next): (usize, usize)) {
+        self.direct_spell = left.min(DIRECT_SPELL);
+        self.next_spell = next.min(DIRECT_SPELL);
     }
 
     /// Zeroes the matrix for a new assembly (the pattern stays).
@@ -642,6 +662,7 @@ impl SparseLu {
                 self.stats.krylov_iterations += iterations;
                 if let Some(x) = x {
                     b.copy_from_slice(&x);
+                    self.next_spell = 0;
                     true
                 } else {
                     self.stats.krylov_fallbacks += 1;
@@ -655,8 +676,10 @@ impl SparseLu {
             self.apply_factor(b);
             if sweep {
                 // The sweep failed: the next systems are solved directly,
-                // then the sweep is tried again.
-                self.direct_spell = DIRECT_SPELL;
+                // then the sweep is tried again; twice as many if it fails
+                // again then.
+                self.direct_spell = self.next_spell;
+                self.next_spell = (2 * self.next_spell).clamp(1, DIRECT_SPELL);
             }
         }
         if b.iter().any(|v| !v.is_finite()) {
@@ -946,40 +969,53 @@ mod tests {
         assert_eq!((k.stats.factorisations, k.stats.krylov_fallbacks), (2, 1));
     }
 
-    /// Where the column sweep fails, the next systems are solved directly
-    /// (no GMRES iterations, a factorisation each), then the sweep is tried
-    /// again; every solution is the direct one.
-    #[test]
-    fn after_a_failed_sweep_the_columns_method_solves_directly_for_a_spell() {
-        let (nx, ny) = (2, 3);
-        let m = nx * ny;
-        let n = m * NV;
-        // Two columns coupled as strongly as the cells within one, unknown
-        // by unknown, so that one sweep is far from the inverse.
-        let assemble = |a: &mut SparseLu| {
-            a.clear();
-            for k in 0..n {
-                a.add(k, k as u32, 4.0 + (k % 5) as f64);
-                let (b, v) = (k / NV, k % NV);
-                let (i, j) = (b % nx, b / nx);
-                let other = (j * nx + (1 - i)) * NV + v;
-                a.add(k, other as u32, -1.5);
-                if j + 1 < ny {
-                    a.add(k, (k + nx * NV) as u32, -1.0);
-                    a.add(k + nx * NV, k as u32, -0.5);
-                }
-            }
-        };
+    /// The column method on `nx` × `ny` cells with two GMRES iterations at
+    /// most (tolerance 1e-13), and a right-hand side for it.
+    fn short_sweeps(nx: usize, ny: usize) -> (SparseLu, Vec<f64>) {
+        let n = nx * ny * NV;
         let method = Method::Columns {
             nx,
             ny,
             tolerance: 1e-13,
             max_iterations: 2,
         };
-        let mut c = SparseLu::new(n, method);
+        let rhs = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+        (SparseLu::new(n, method), rhs)
+    }
+
+    /// Assembles `nx` (1 or 2) columns of `ny` cells of NV unknowns into
+    /// `a`: diagonal 4 + (k mod 5), each row coupled to the one above and
+    /// below within its column and, with two columns, by `-coupling` to the
+    /// same unknown of the other column.
+    fn coupled_columns(a: &mut SparseLu, nx: usize, ny: usize, coupling: f64) {
+        a.clear();
+        for k in 0..nx * ny * NV {
+            a.add(k, k as u32, 4.0 + (k % 5) as f64);
+            let (b, v) = (k / NV, k % NV);
+            let (i, j) = (b % nx, b / nx);
+            if nx == 2 {
+                a.add(k, ((j * nx + (1 - i)) * NV + v) as u32, -coupling);
+            }
+            if j + 1 < ny {
+                a.add(k, (k + nx * NV) as u32, -1.0);
+                a.add(k + nx * NV, k as u32, -0.5);
+            }
+        }
+    }
+
+    /// Where the column sweep fails, the next systems are solved directly
+    /// (no GMRES iterations, a factorisation each), then the sweep is tried
+    /// again; every solution is the direct one.
+    #[test]
+    fn after_a_failed_sweep_the_columns_method_solves_directly_for_a_spell() {
+        let (nx, ny) = (2, 3);
+        let n = nx * ny * NV;
+        // Two columns coupled as strongly as the cells within one, unknown
+        // by unknown, so that one sweep is far from the inverse.
+        let assemble = |a: &mut SparseLu| coupled_columns(a, nx, ny, 1.5);
+        let (mut c, rhs) = short_sweeps(nx, ny);
         let mut d = SparseLu::new(n, Method::Direct);
         assemble(&mut d);
-        let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
         let mut want = rhs.clone();
         d.solve(&mut want).unwrap();
         let solve = |c: &mut SparseLu| {
@@ -990,21 +1026,77 @@ mod tests {
                 assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} {b}");
             }
         };
-        solve(&mut c);
-        assert_eq!(
-            (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
-            (2, 1)
-        );
-        for _ in 0..DIRECT_SPELL {
+        // Failure k (k = 1, 2, …) is followed by a spell of 0, 1, 2, 4, …
+        // direct solves, at most DIRECT_SPELL.
+        let mut spell = 0;
+        let (mut sweeps, mut factorisations) = (0, 0);
+        for failure in 1..=8 {
             solve(&mut c);
+            sweeps += 1;
+            factorisations += 1;
+            assert_eq!(
+                (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
+                (2 * sweeps, failure),
+                "failure {failure}"
+            );
+            for _ in 0..spell {
+                solve(&mut c);
+            }
+            factorisations += spell;
+            assert_eq!(
+                c.stats.krylov_iterations,
+                2 * sweeps,
+                "no sweep during the spell"
+            );
+            assert_eq!(c.stats.factorisations, factorisations);
+            spell = (2 * spell).clamp(1, DIRECT_SPELL);
         }
-        assert_eq!(c.stats.krylov_iterations, 2, "no sweep during the spell");
-        assert_eq!(c.stats.factorisations, 1 + DIRECT_SPELL);
-        solve(&mut c);
-        assert_eq!(
-            (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
-            (4, 2)
-        );
+        assert_eq!(spell, DIRECT_SPELL);
+    }
+
+    /// A sweep that converges ends the doubling: the next failure is
+    /// followed by no spell.
+    #[test]
+    fn a_converged_sweep_resets_the_direct_spell() {
+        let (nx, ny) = (2, 3);
+        let n = nx * ny * NV;
+        // Columns coupled strongly (one sweep far from the inverse) or
+        // weakly (a few GMRES iterations).
+        let assemble = |a: &mut SparseLu, k: f64| coupled_columns(a, nx, ny, k);
+        let (mut c, rhs) = short_sweeps(nx, ny);
+        let method = c.method;
+        let solve = |c: &mut SparseLu, k: f64| {
+            assemble(c, k);
+            let mut x = rhs.clone();
+            c.solve(&mut x).unwrap();
+            c.stats
+        };
+        // Fail, fail (spell 0), spell of 1, fail: the next spell would be 2.
+        for k in [1.5, 1.5, 1.5, 1.5] {
+            solve(&mut c, k);
+        }
+        // A solver given this one's spell (a resumed run) solves the next
+        // system as it does: directly, with the same bits.
+        let spell = c.spell();
+        assert_eq!(spell, (2, 4));
+        let mut resumed = SparseLu::new(n, method);
+        resumed.set_spell(spell);
+        let (mut a, mut b) = (rhs.clone(), rhs.clone());
+        for (m, x) in [(&mut c, &mut a), (&mut resumed, &mut b)] {
+            assemble(m, 1.5);
+            m.solve(x).unwrap();
+        }
+        assert_eq!(resumed.stats.krylov_iterations, 0, "inside the spell");
+        assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()));
+        assert_eq!(resumed.spell(), c.spell());
+        let before = solve(&mut c, 1.5);
+        assert_eq!(before.krylov_fallbacks, 3, "inside the spell of 2");
+        // A weak coupling converges; then a failure has no spell after it.
+        let converged = solve(&mut c, 1e-3);
+        assert_eq!(converged.krylov_fallbacks, 3);
+        assert!(converged.krylov_iterations > before.krylov_iterations);
+        assert_eq!(solve(&mut c, 1.5).krylov_fallbacks, 4);
+        assert_eq!(solve(&mut c, 1.5).krylov_fallbacks, 5, "no spell after it");
     }
 
     /// The sweep alone: exact on one column (its banded factors), a
@@ -1015,21 +1107,7 @@ mod tests {
         for nx in [1, 2] {
             let ny = 3;
             let n = nx * ny * NV;
-            let assemble = |a: &mut SparseLu| {
-                a.clear();
-                for k in 0..n {
-                    a.add(k, k as u32, 4.0 + (k % 5) as f64);
-                    let (b, v) = (k / NV, k % NV);
-                    let (i, j) = (b % nx, b / nx);
-                    if nx == 2 {
-                        a.add(k, ((j * nx + (1 - i)) * NV + v) as u32, -0.5);
-                    }
-                    if j + 1 < ny {
-                        a.add(k, (k + nx * NV) as u32, -1.0);
-                        a.add(k + nx * NV, k as u32, -0.5);
-                    }
-                }
-            };
+            let assemble = |a: &mut SparseLu| coupled_columns(a, nx, ny, 0.5);
             let mut c = SparseLu::new(
                 n,
                 Method::Columns {

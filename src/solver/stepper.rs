@@ -221,6 +221,11 @@ pub struct StepperState {
     /// Accepted steps since the stage began.
     #[serde(default)]
     pub stage_steps: usize,
+    /// The sparse solver's direct-solve spell after failed sweeps (solves
+    /// left, the next one's length): a resumed box solves its next systems
+    /// as the uninterrupted run does.
+    #[serde(default)]
+    pub linear_spell: (usize, usize),
 }
 
 /// Integrates one stage of the model in time.
@@ -1208,6 +1213,7 @@ impl Stepper {
             rescue_age: self.rescue_age,
             stats: self.stats,
             stage_steps: self.stage_steps,
+            linear_spell: self.solver.spell(),
         }
     }
 
@@ -1232,6 +1238,7 @@ impl Stepper {
         self.stats = s.stats;
         self.set_rescue(s.rescue_level);
         self.rescue_age = s.rescue_age;
+        self.solver.set_spell(s.linear_spell);
         Ok(())
     }
 
