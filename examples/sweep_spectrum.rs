@@ -13,11 +13,9 @@
 
 use dilatant::case::Case;
 use dilatant::linalg::{Method, SparseLu};
-use dilatant::simulation::{Simulation, tile_column};
-use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
-use dilatant::solver::init::{state_from_rows, static_bed};
-use dilatant::solver::layout::{Layout, P};
-use dilatant::solver::stepper::Stepper;
+use dilatant::simulation::Simulation;
+use dilatant::solver::discretisation::{Bdf, Workspace};
+use dilatant::solver::layout::P;
 
 const MAX_ARNOLDI_STEPS: usize = 40;
 
@@ -36,16 +34,7 @@ fn main() {
     let src = std::fs::read_to_string(path).expect("the shipped dense box");
     let case = Case::parse(&src, path, "box", &[format!("mesh.cells_x={nx}")]).expect("case");
     let sim = Simulation::new(case);
-    let phi_pl0 = sim.plastic_fraction().expect("φ0 reachable");
-    let column = &sim.settle_grid;
-    let g = sim.case.physics.gravity;
-    let rows = static_bed(column, &sim.closures, phi_pl0, sim.case.bed.grain_volume, g);
-    let x_column = state_from_rows(&Layout::new(column), &rows, phi_pl0);
-    let x0 = tile_column(&Layout::new(column), &x_column, &Layout::new(&sim.grid));
-    let opts = sim.case.solver.clone();
-    let tilted = sim.case.tilted_gravity();
-    let d = Discretisation::new(sim.grid.clone(), sim.closures.clone(), tilted, true, &opts);
-    let mut s = Stepper::new(d, opts, 0.0, x0);
+    let mut s = sim.stepper_at_tilt().expect("the box at the tilt");
     while s.t < t0 {
         s.step(f64::INFINITY).expect("the box steps");
     }

@@ -315,6 +315,19 @@ impl Simulation {
         self.run_from(observer, None)
     }
 
+    /// The stepper of the avalanche stage positioned at the tilt, as a run
+    /// starts it (the bed settled or static, copied along x for a box),
+    /// with no outputs: for studies of the solver (`examples/`).
+    pub fn stepper_at_tilt(&self) -> Result<Stepper, RunError> {
+        match self.start(&mut Silent, None)? {
+            Ok((stepper, _)) => Ok(stepper),
+            Err(outcome) => Err(RunError::BadInput(format!(
+                "the settling stage stopped: {:?}",
+                outcome.stopped
+            ))),
+        }
+    }
+
     /// The stepper of a stage with the case's numerics and trace.
     fn stepper(&self, disc: Discretisation, opts: Numerics, t: f64, x: Vec<f64>) -> Stepper {
         let mut s = Stepper::new(disc, opts, t, x);
