@@ -1,12 +1,13 @@
 //! Developer study of the box's linear solver (docs/NUMERICS.md §12, "What
 //! the sweep leaves"): the dense Hele-Shaw box on N graded columns is run
 //! to T s after the tilt, and one Newton system there is taken apart.
-//! Printed: GMRES iterations on the column sweep; the Ritz values of the
+//! Printed: GMRES iterations on the column sweep, and to looser
+//! tolerances with the solve's time; the Ritz values of the
 //! preconditioned operator R A M⁻¹ after as many Arnoldi steps (at most
 //! 40: past convergence the Krylov space holds only round-off); for the three
 //! smallest and the two largest, the shape of the direction M⁻¹ y (the
 //! pore pressure's column means along x, its profile through the middle
-//! column).
+//! column and through column 0, which holds the pressure datum).
 //!
 //! `cargo run --release --example sweep_spectrum -- [N [T]]` (N = 90,
 //! T = 2 by default; ~1 min at 90 columns).
@@ -68,6 +69,31 @@ fn main() {
     a.solve(&mut x).expect("GMRES");
     let iterations = a.stats.krylov_iterations;
     println!("GMRES on the sweep: {iterations} iterations");
+    // The same system to looser tolerances, each solve timed on a second
+    // assembly into the settled pattern.
+    for tolerance in [1e-10, 1e-8, 1e-6, 1e-4] {
+        let loose = Method::Columns {
+            nx: l.nx,
+            ny: l.ny,
+            tolerance,
+            max_iterations: 300,
+        };
+        let mut c = SparseLu::new(n, loose);
+        let mut y = b.clone();
+        d.assemble(&s.x, &bdf, &mut ws, &mut r, &mut c);
+        c.solve(&mut y).expect("GMRES");
+        c.clear();
+        c.stats = Default::default();
+        d.assemble(&s.x, &bdf, &mut ws, &mut r, &mut c);
+        let mut y = b.clone();
+        let clock = std::time::Instant::now();
+        c.solve(&mut y).expect("GMRES");
+        println!(
+            "  to {tolerance:e}: {} iterations, {:.1} ms",
+            c.stats.krylov_iterations,
+            clock.elapsed().as_secs_f64() * 1e3
+        );
+    }
 
     // Arnoldi on R A M⁻¹ from R b, keeping the directions M⁻¹ v_k.
     let mut z = vec![0.0; n];
@@ -143,6 +169,10 @@ fn main() {
             .map(|j| format!("{:+.2}", mid[j] / top))
             .collect();
         println!("λ = {:.3}{:+.3}i", values[k].re, values[k].im);
+        let datum: Vec<String> = (0..l.ny)
+            .step_by(3)
+            .map(|j| format!("{:+.2}", y[l.idx(0, j, P)] / top))
+            .collect();
         println!(
             "  p, column means along x (every {every} columns): {}",
             along.join(" ")
@@ -151,6 +181,10 @@ fn main() {
             "  p through column {} (every 3rd row from the floor): {}",
             l.nx / 2,
             through.join(" ")
+        );
+        println!(
+            "  p through column 0, the datum's (same scale): {}",
+            datum.join(" ")
         );
     }
 }

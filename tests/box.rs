@@ -127,8 +127,8 @@ fn a_periodic_row_of_columns_is_the_column() {
             }
         }
         // The row is solved by GMRES on the columns (the default off the
-        // column), which conserves to its tolerance: 1e-10 (the direct
-        // solve's 1e-12 is `a_tilted_closed_box_conserves_its_grains`).
+        // column), its update corrected to conserve the grains
+        // (`a_tilted_closed_box_conserves_its_grains` holds 5e-14).
         let change = (b.grain_volume_final - b.grain_volume_initial).abs() / b.grain_volume_initial;
         assert!(change < 1e-10, "{closures}: grain volume {change:e}");
         eprintln!(
@@ -224,21 +224,28 @@ fn loose_box(nx: usize, ratio: f64) -> (Simulation, Grid, Vec<f64>) {
 }
 
 /// A bed tilted to 25° in a closed box flows towards the lower wall; its
-/// grain volume is conserved to 1e-12 with the direct sparse solver and to
-/// 1e-10 with each Krylov path: GMRES on lagged factors (and the direct
-/// solves it falls back to), and GMRES on the column preconditioner, which
-/// here solves every system itself.
+/// grain volume is conserved to round-off (5e-14; the issue asks 1e-12)
+/// with the direct sparse solver and with each Krylov path: GMRES on
+/// lagged factors (and the direct solves it falls back to), and GMRES on
+/// the column preconditioner, which here solves every system itself, at
+/// the default tolerance and at 1e-3. There GMRES's residual alone moves
+/// the grain volume by 1.7e-13 in these 2 s; `Stepper::conserve_grains`
+/// removes it.
 #[test]
 fn a_tilted_closed_box_conserves_its_grains() {
     let (sim, grid, x) = loose_box(6, 2.0);
     let l = Layout::new(&grid);
-    for (linear, bound) in [
-        (Linear::Direct, 1e-12),
-        (Linear::Krylov, 1e-10),
-        (Linear::Columns, 1e-10),
+    let default = sim.case.solver.krylov_tolerance;
+    for (linear, tolerance) in [
+        (Linear::Direct, default),
+        (Linear::Krylov, default),
+        (Linear::Columns, default),
+        (Linear::Columns, 1e-3),
     ] {
+        let bound = 5e-14;
         let opts = Numerics {
             linear,
+            krylov_tolerance: tolerance,
             ..sim.case.solver.clone()
         };
         let mut s = Stepper::new(tilted(&sim, grid.clone(), &opts), opts, 0.0, x.clone());
@@ -503,6 +510,54 @@ fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
         assert!(diff <= 1e-6 * big, "{}: {diff:e} of {big:e}", name);
     }
     eprintln!("{st:?}");
+}
+
+/// The identity behind the grain-volume correction of an iterative solve
+/// (`Stepper::conserve_grains`): on a graded closed box with a moving bed,
+/// the φ rows of the Jacobian weighted by their cells' volumes sum to
+/// c₀ V on the φ columns and to round-off on every other column (the
+/// fluxes cancel between cells and vanish at the walls).
+#[test]
+fn the_volume_weighted_grain_rows_sum_to_the_grain_volume() {
+    let (s, bdf) = moving_box();
+    let d = &s.disc;
+    let l = d.layout;
+    let n = d.len();
+    let mut ws = Workspace::new(&d.grid);
+    d.freeze_viscosity(&s.x, &mut ws);
+    let mut a = SparseLu::new(n, Method::Direct);
+    let mut r = vec![0.0; n];
+    d.assemble(&s.x, &bdf, &mut ws, &mut r, &mut a);
+    let volume = |k: usize| {
+        let (c, j, _) = l.locate(k);
+        let (i, j, kz) = l.cell(c, j);
+        d.grid.volume_at(i, j, kz)
+    };
+    let (mut sum, mut scale) = (vec![0.0; n], vec![0.0f64; n]);
+    for (col, row, v) in a.entries() {
+        if row % NV == PHI {
+            sum[col] += v * volume(row);
+            scale[col] = scale[col].max((v * volume(row)).abs());
+        }
+    }
+    for k in 0..n {
+        if k % NV == PHI {
+            let expected = bdf.c0 * volume(k);
+            assert!(
+                (sum[k] - expected).abs() <= 1e-9 * expected,
+                "φ column {k}: {} against c0 V = {expected}",
+                sum[k]
+            );
+        } else {
+            assert!(
+                sum[k].abs() <= 1e-12 * scale[k].max(f64::MIN_POSITIVE),
+                "{} column {k}: {} of terms up to {}",
+                NAMES[k % NV],
+                sum[k],
+                scale[k]
+            );
+        }
+    }
 }
 
 /// A run on a small closed box writes the along-slope series and the VTK

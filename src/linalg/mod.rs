@@ -98,6 +98,15 @@ impl LinearSolver {
         }
     }
 
+    /// Whether the solve is iterative: its solution meets the equations
+    /// only to a tolerance.
+    pub fn iterative(&self) -> bool {
+        match self {
+            LinearSolver::Column(_) => false,
+            LinearSolver::Sparse(s) => s.iterative(),
+        }
+    }
+
     /// y = J x with the assembled (unscaled) matrix, for tests and checks.
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
         match self {

@@ -345,6 +345,11 @@ impl SparseLu {
         &self.row_scale
     }
 
+    /// Whether solves are iterative (GMRES) rather than direct.
+    pub fn iterative(&self) -> bool {
+        !matches!(self.method, Method::Direct)
+    }
+
     /// Entries of the pattern.
     pub fn nonzeros(&self) -> usize {
         self.row_idx.len()

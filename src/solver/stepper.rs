@@ -267,6 +267,11 @@ pub struct Stepper {
     /// Scratch residual for the rows whose factors are kept.
     r_part: Vec<f64>,
     delta: Vec<f64>,
+    /// The φ slots and their cells' volumes where the linear solve is
+    /// iterative (empty otherwise), for [`Stepper::conserve_grains`].
+    grain_slots: Vec<(usize, f64)>,
+    /// Scratch of [`Stepper::conserve_grains`].
+    grain_work: (Vec<f64>, Vec<f64>),
     weights: Vec<f64>,
     error_mask: Vec<bool>,
     /// Lagging level of the rescue mode (0 = off), see [`Stepper::step`].
@@ -315,6 +320,23 @@ impl Stepper {
                 !layout.is_dummy(i, j, var)
             })
             .collect();
+        let grain_slots: Vec<(usize, f64)> = if solver.iterative() {
+            (PHI..n)
+                .step_by(layout.nv)
+                .map(|k| {
+                    let (c, j, _) = layout.locate(k);
+                    let (i, j, kz) = layout.cell(c, j);
+                    (k, disc.grid.volume_at(i, j, kz))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let grain_work = if grain_slots.is_empty() {
+            (Vec::new(), Vec::new())
+        } else {
+            (vec![0.0; n], vec![0.0; n])
+        };
         let dt = opts.dt_initial;
         Stepper {
             interrupt: None,
@@ -342,6 +364,8 @@ impl Stepper {
             r: vec![0.0; n],
             r_part: vec![0.0; n],
             delta: vec![0.0; n],
+            grain_slots,
+            grain_work,
             weights: vec![0.0; n],
             error_mask,
             rescue_level: 0,
@@ -506,6 +530,42 @@ impl Stepper {
     /// Each update is globalised by backtracking on the row-equilibrated
     /// residual norm (Armijo condition), so that the sign-like frictional
     /// stress at a bed surface cannot make the iterates cycle.
+    /// Makes an iterative solve's update conserve the grain volume as an
+    /// exact one does.
+    ///
+    /// The grain volume G = Σ V φ is linear in the state, and the φ rows
+    /// weighted by their cells' volumes sum to c₀ (G − G_hist): the fluxes
+    /// cancel between cells and vanish at walls. So Σ V (r + J δ)_φ is the
+    /// grain-volume residual the update leaves, exactly; a direct solve
+    /// makes it round-off, GMRES only to its tolerance. It is removed along
+    /// d = |δφ| (the cells whose content the update moves): δ ← δ + α d
+    /// with α = −Σ V (r + J δ)_φ / Σ V (J d)_φ, a change of the order of
+    /// GMRES's own error in the other rows (docs/NUMERICS.md §12).
+    fn conserve_grains(&mut self) {
+        if self.grain_slots.is_empty() {
+            return;
+        }
+        let (jv, d) = &mut self.grain_work;
+        self.solver.multiply(&self.delta, jv);
+        let left: f64 = self
+            .grain_slots
+            .iter()
+            .map(|&(k, v)| v * (self.r[k] + jv[k]))
+            .sum();
+        d.fill(0.0);
+        for &(k, _) in &self.grain_slots {
+            d[k] = self.delta[k].abs();
+        }
+        self.solver.multiply(d, jv);
+        let slope: f64 = self.grain_slots.iter().map(|&(k, v)| v * jv[k]).sum();
+        let alpha = -left / slope;
+        if slope != 0.0 && alpha.is_finite() {
+            for &(k, _) in &self.grain_slots {
+                self.delta[k] += alpha * d[k];
+            }
+        }
+    }
+
     fn newton(&mut self) -> Result<(), String> {
         self.trial.copy_from_slice(&self.pred);
         let phi_max = self.disc.closures.contact.phi_rcp;
@@ -543,6 +603,7 @@ impl Stepper {
             let solved = self.solver.solve(&mut self.delta);
             self.stats.linear_ns += elapsed_ns(clock);
             solved.map_err(|e| e.to_string())?;
+            self.conserve_grains();
             if it == 0 && self.opts.reuse_clear_fluid {
                 // The rows above the grains are linear in the attempt's
                 // unknowns (clear fluid, lagged ghost viscosity): keep
