@@ -451,6 +451,43 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
         raced.state() == before,
         "the interrupted step changed the stepper"
     );
+    // A narrow periodic row, where the column sweep fails on most systems
+    // and the direct spell (in the state) changes within a step: an
+    // interrupt after some of its solves leaves the spell as it was.
+    let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
+    let row = Grid::plane(Axis::uniform(3, 9e-4, true), sim.settle_grid.y.clone());
+    let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &Layout::new(&row));
+    let opts = sim.case.solver.clone();
+    let mut narrow = Stepper::new(tilted(&sim, row, &opts), opts, 0.0, x);
+    let flag = Arc::new(AtomicBool::new(false));
+    narrow.set_interrupt(flag.clone());
+    let mut spells = std::collections::BTreeSet::new();
+    for _ in 0..6 {
+        narrow.step(f64::INFINITY).expect("steps");
+        spells.insert(narrow.state().linear_spell);
+    }
+    assert!(narrow.stats.krylov_fallbacks > 0, "{:?}", narrow.stats);
+    assert!(spells.len() > 1, "the spell never changed: {spells:?}");
+    let raiser = {
+        let flag = flag.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            flag.store(true, Ordering::Relaxed);
+        })
+    };
+    let before = loop {
+        let before = narrow.state();
+        match narrow.step(f64::INFINITY) {
+            Ok(_) => continue,
+            Err(StepError::Interrupted { .. }) => break before,
+            Err(e) => panic!("{e}"),
+        }
+    };
+    raiser.join().expect("the raiser");
+    assert!(
+        narrow.state() == before,
+        "the interrupted step changed the narrow row's stepper"
+    );
 }
 
 /// The Krylov path (GMRES, preconditioned by the sweep over the x-columns)

@@ -1028,18 +1028,21 @@ impl Stepper {
     /// concerned; the local error estimate still controls the step.
     ///
     /// An interrupt raised during the step abandons it at the next Newton
-    /// iteration, restores the counters and the rescue level it changed,
-    /// and returns [`StepError::Interrupted`]: the stepper is as before the
-    /// step, so a checkpoint of it continues as the uninterrupted run.
+    /// iteration, restores the counters, the rescue level and the linear
+    /// solver's direct spell it changed, and returns
+    /// [`StepError::Interrupted`]: the stepper is as before the step, so a
+    /// checkpoint of it continues as the uninterrupted run.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let before = self.solver.sparse_stats().unwrap_or_default();
         let kept = (self.stats, self.rescue_level, self.rescue_age);
+        let spell = self.solver.spell();
         let taken = self.step_inner(h_limit);
         if let Err(StepError::Interrupted { .. }) = taken {
             let (stats, level, age) = kept;
             self.stats = stats;
             self.set_rescue(level);
             self.rescue_age = age;
+            self.solver.set_spell(spell);
             return taken;
         }
         if let Some(after) = self.solver.sparse_stats() {
