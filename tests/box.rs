@@ -428,25 +428,8 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
         "the run parted after the interrupt"
     );
     // Raised from another thread, mid-step or between steps.
-    let flag = Arc::new(AtomicBool::new(false));
     let mut raced = stepper();
-    raced.set_interrupt(flag.clone());
-    let raiser = {
-        let flag = flag.clone();
-        std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_millis(30));
-            flag.store(true, Ordering::Relaxed);
-        })
-    };
-    let before = loop {
-        let before = raced.state();
-        match raced.step(f64::INFINITY) {
-            Ok(_) => continue,
-            Err(StepError::Interrupted { .. }) => break before,
-            Err(e) => panic!("{e}"),
-        }
-    };
-    raiser.join().expect("the raiser");
+    let before = interrupted_after(&mut raced, 30);
     assert!(
         raced.state() == before,
         "the interrupted step changed the stepper"
@@ -459,8 +442,6 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
     let x = tile_column(&Layout::new(&sim.settle_grid), &x0, &Layout::new(&row));
     let opts = sim.case.solver.clone();
     let mut narrow = Stepper::new(tilted(&sim, row, &opts), opts, 0.0, x);
-    let flag = Arc::new(AtomicBool::new(false));
-    narrow.set_interrupt(flag.clone());
     let mut spells = std::collections::BTreeSet::new();
     for _ in 0..6 {
         narrow.step(f64::INFINITY).expect("steps");
@@ -468,26 +449,35 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
     }
     assert!(narrow.stats.krylov_fallbacks > 0, "{:?}", narrow.stats);
     assert!(spells.len() > 1, "the spell never changed: {spells:?}");
+    let before = interrupted_after(&mut narrow, 5);
+    assert!(
+        narrow.state() == before,
+        "the interrupted step changed the narrow row's stepper"
+    );
+}
+
+/// Steps `s` until an interrupt raised from another thread `ms`
+/// milliseconds from now abandons a step; returns the state before it.
+fn interrupted_after(s: &mut Stepper, ms: u64) -> StepperState {
+    let flag = Arc::new(AtomicBool::new(false));
+    s.set_interrupt(flag.clone());
     let raiser = {
         let flag = flag.clone();
         std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_millis(5));
+            std::thread::sleep(std::time::Duration::from_millis(ms));
             flag.store(true, Ordering::Relaxed);
         })
     };
     let before = loop {
-        let before = narrow.state();
-        match narrow.step(f64::INFINITY) {
+        let before = s.state();
+        match s.step(f64::INFINITY) {
             Ok(_) => continue,
             Err(StepError::Interrupted { .. }) => break before,
             Err(e) => panic!("{e}"),
         }
     };
     raiser.join().expect("the raiser");
-    assert!(
-        narrow.state() == before,
-        "the interrupted step changed the narrow row's stepper"
-    );
+    before
 }
 
 /// The Krylov path (GMRES, preconditioned by the sweep over the x-columns)
