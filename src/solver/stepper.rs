@@ -525,11 +525,6 @@ impl Stepper {
         // of them is still the best Newton guess.
     }
 
-    /// Newton iterations from the predictor; leaves the solution in `trial`.
-    ///
-    /// Each update is globalised by backtracking on the row-equilibrated
-    /// residual norm (Armijo condition), so that the sign-like frictional
-    /// stress at a bed surface cannot make the iterates cycle.
     /// Makes an iterative solve's update conserve the grain volume as an
     /// exact one does.
     ///
@@ -566,6 +561,11 @@ impl Stepper {
         }
     }
 
+    /// Newton iterations from the predictor; leaves the solution in `trial`.
+    ///
+    /// Each update is globalised by backtracking on the row-equilibrated
+    /// residual norm (Armijo condition), so that the sign-like frictional
+    /// stress at a bed surface cannot make the iterates cycle.
     fn newton(&mut self) -> Result<(), String> {
         self.trial.copy_from_slice(&self.pred);
         let phi_max = self.disc.closures.contact.phi_rcp;
