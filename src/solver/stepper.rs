@@ -12,9 +12,10 @@
 //! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
 
 use super::discretisation::{Bdf, Discretisation, Workspace};
-use super::layout::{NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
+use super::layout::{Layout, NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
+use crate::mesh::Grid;
 use crate::numerics::{Linear, Numerics};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -228,6 +229,13 @@ pub struct StepperState {
     pub linear_spell: (usize, usize),
 }
 
+/// The volume of the cell that holds vector index `k`.
+fn slot_volume(l: &Layout, grid: &Grid, k: usize) -> f64 {
+    let (c, j, _) = l.locate(k);
+    let (i, j, kz) = l.cell(c, j);
+    grid.volume_at(i, j, kz)
+}
+
 /// Integrates one stage of the model in time.
 pub struct Stepper {
     pub disc: Discretisation,
@@ -323,11 +331,7 @@ impl Stepper {
         let grain_slots: Vec<(usize, f64)> = if solver.iterative() {
             (PHI..n)
                 .step_by(layout.nv)
-                .map(|k| {
-                    let (c, j, _) = layout.locate(k);
-                    let (i, j, kz) = layout.cell(c, j);
-                    (k, disc.grid.volume_at(i, j, kz))
-                })
+                .map(|k| (k, slot_volume(&layout, &disc.grid, k)))
                 .collect()
         } else {
             Vec::new()
@@ -1179,13 +1183,7 @@ impl Stepper {
         if emptied.is_empty() {
             return;
         }
-        let l = self.disc.layout;
-        let grid = &self.disc.grid;
-        let volume = |k: usize| {
-            let (c, j, _) = l.locate(k);
-            let (i, j, k) = l.cell(c, j);
-            grid.volume_at(i, j, k)
-        };
+        let volume = |k: usize| slot_volume(&self.disc.layout, &self.disc.grid, k);
         let balance = |state: &[f64]| -> (f64, f64) {
             let removed: f64 = emptied.iter().map(|&k| state[k] * volume(k)).sum();
             let content: f64 = (PHI..state.len())
