@@ -539,6 +539,63 @@ fn the_krylov_path_matches_the_direct_solve_on_a_graded_box() {
     eprintln!("{st:?}");
 }
 
+/// GMRES on the column sweep gives the same bits on 1, 2 and 3 threads
+/// (the sweep's two halves, the product by rows and the chunked vector
+/// operations run in parallel), on a box of more unknowns than one chunk
+/// of GMRES's vector operations, and it solves the system.
+#[test]
+fn a_columns_solve_gives_the_same_bits_on_any_number_of_threads() {
+    let (sim, grid, x) = loose_box(10, 3.0);
+    let opts = sim.case.solver.clone();
+    let d = tilted(&sim, grid, &opts);
+    let l = d.layout;
+    let n = d.len();
+    assert!(n > 4096, "{n} unknowns: several chunks");
+    let bdf = Bdf {
+        c0: 1.0 / 0.01,
+        hist: x.iter().map(|v| -v / 0.01).collect(),
+    };
+    let mut ws = Workspace::new(&d.grid);
+    d.freeze_viscosity(&x, &mut ws);
+    let method = Method::Columns {
+        nx: l.nx,
+        ny: l.ny,
+        tolerance: 1e-8,
+        max_iterations: 200,
+    };
+    let mut runs = Vec::new();
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool");
+        let mut a = SparseLu::new(n, method);
+        let mut r = vec![0.0; n];
+        d.assemble(&x, &bdf, &mut ws, &mut r, &mut a);
+        let b: Vec<f64> = r.iter().map(|v| -v).collect();
+        let mut dx = b.clone();
+        pool.install(|| a.solve(&mut dx)).expect("solves");
+        let st = a.stats;
+        assert_eq!((st.factorisations, st.krylov_fallbacks), (0, 0), "{st:?}");
+        let mut ax = vec![0.0; n];
+        a.multiply(&dx, &mut ax);
+        let rs = a.row_scale();
+        let norm = |f: &dyn Fn(usize) -> f64| (0..n).map(|k| f(k).powi(2)).sum::<f64>().sqrt();
+        let res = norm(&|k| rs[k] * (ax[k] - b[k]));
+        assert!(
+            res <= 1e-8 * norm(&|k| rs[k] * b[k]),
+            "{threads} threads: {res:e}"
+        );
+        let bits: Vec<u64> = dx.iter().map(|v| v.to_bits()).collect();
+        runs.push((st.krylov_iterations, bits));
+    }
+    assert!(runs[0].0 > 1, "{} GMRES iterations", runs[0].0);
+    assert!(
+        runs.iter().all(|r| *r == runs[0]),
+        "the threads changed the solve"
+    );
+}
+
 /// The identity behind the grain-volume correction of an iterative solve
 /// (`Stepper::conserve_grains`): on a graded closed box with a moving bed,
 /// the φ rows of the Jacobian weighted by their cells' volumes sum to

@@ -18,8 +18,9 @@
 //!   reach its tolerance within its iteration limit; or
 //! - [`Method::Columns`]: GMRES on the row-scaled system, right-
 //!   preconditioned by a symmetric block Gauss–Seidel sweep over the
-//!   current Jacobian's x-columns (forward along x, then back), each column
-//!   solved exactly by the banded LU of the 1-D path; solved directly when
+//!   current Jacobian's x-columns (each half of the box swept from its wall
+//!   inward, then back, the halves on two threads), each column solved
+//!   exactly by the banded LU of the 1-D path; solved directly when
 //!   it does not converge, and after repeated failures a spell of the
 //!   next systems too (0, 1, 2, 4, … up to `DIRECT_SPELL`) before the
 //!   sweep is tried again.
@@ -52,8 +53,9 @@ pub enum Method {
     /// GMRES preconditioned by the current Jacobian's x-columns (a
     /// structured grid of `nx` × `ny` cells, unknowns as in
     /// [`crate::solver::layout`]), each column solved exactly by the banded
-    /// LU of the 1-D path in a symmetric block Gauss–Seidel sweep. Solved
-    /// directly after `max_iterations` without convergence.
+    /// LU of the 1-D path in a symmetric block Gauss–Seidel sweep
+    /// (`SparseLu::column_sweeps`). Solved directly after
+    /// `max_iterations` without convergence.
     Columns {
         nx: usize,
         ny: usize,
@@ -102,15 +104,16 @@ pub struct SparseLu {
     method: Method,
     /// The column blocks of [`Method::Columns`].
     columns: Vec<BlockBanded<NV>>,
-    /// Scratch of one column (two vectors).
-    column_work: (Vec<f64>, Vec<f64>),
-    /// The right-hand sides of the forward sweep's columns, less their
-    /// couplings to earlier columns, kept for the backward sweep.
-    sweep_rhs: Vec<f64>,
+    /// The work vectors of the sweep.
+    sweep: SweepWork,
+    /// The pattern by rows, for GMRES's products ([`Rows`]); built when
+    /// the pattern changes.
+    rows: Option<Rows>,
     /// The entries of [`Method::Columns`] between x-columns, by the
-    /// x-column of their row: (row within the column, column, value); those
-    /// to an x-column before the row's, then those to one after it.
-    couplings: Vec<[Vec<(u32, u32, f64)>; 2]>,
+    /// x-column of their row: (row within the column, the unknown by
+    /// x-column as in [`SweepWork`], value); those to an x-column before the
+    /// row's ([`BEFORE`]), then those to one after it ([`AFTER`]).
+    couplings: Vec<[Couplings; 2]>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     scaled: Vec<f64>,
@@ -294,6 +297,94 @@ const DIRECT_SPELL: usize = 32;
 /// Entries of the pattern per task of the merge of a parallel assembly.
 const MERGE_CHUNK: usize = 1 << 14;
 
+/// Entries of one x-column's rows on one side of it: (row within the
+/// column, the unknown by x-column as in [`SweepWork`], value).
+type Couplings = Vec<(u32, u32, f64)>;
+
+/// The couplings of a column to the x-columns before it and after it.
+const BEFORE: usize = 0;
+const AFTER: usize = 1;
+
+/// The first x-column of the sweep's right half ([`SparseLu::column_sweeps`]):
+/// half of them, fixed by the grid and not by the threads, so that the
+/// sweep gives the same bits on any number of threads.
+fn sweep_split(nx: usize) -> usize {
+    nx.div_ceil(2)
+}
+
+/// The work vectors of [`SparseLu::column_sweeps`], by x-column (column i's
+/// unknowns at i m .. (i + 1) m, m = ny NV): the iterate, its values after
+/// the first pass, the columns' right-hand sides less their first pass's
+/// couplings, and two columns of scratch for each half.
+#[derive(Default)]
+struct SweepWork {
+    x: Vec<f64>,
+    first: Vec<f64>,
+    rhs: Vec<f64>,
+    scratch: [(Vec<f64>, Vec<f64>); 2],
+}
+
+impl SweepWork {
+    fn new(n: usize, m: usize) -> SweepWork {
+        let column = || (vec![0.0; m], vec![0.0; m]);
+        SweepWork {
+            x: vec![0.0; n],
+            first: vec![0.0; n],
+            rhs: vec![0.0; n],
+            scratch: [column(), column()],
+        }
+    }
+}
+
+/// One half of the x-columns in a pass of the sweep: its part of the
+/// iterate and of the right-hand sides, from unknown `base` on.
+struct Half<'a> {
+    blocks: &'a [BlockBanded<NV>],
+    couplings: &'a [[Couplings; 2]],
+    m: usize,
+    base: usize,
+    x: &'a mut [f64],
+    rhs: &'a mut [f64],
+}
+
+impl Half<'_> {
+    /// Solves the columns of `order` in turn, each with its couplings of
+    /// `side` subtracted: to the half's latest values, and to the other
+    /// half's values in `first` (the second pass; in the first pass a
+    /// column reaches only its own half). The first pass subtracts into the
+    /// kept right-hand side, the second into a copy of it.
+    fn pass(
+        &mut self,
+        order: impl Iterator<Item = usize>,
+        side: usize,
+        first: Option<&[f64]>,
+        (seg, work): &mut (Vec<f64>, Vec<f64>),
+    ) {
+        let (m, base) = (self.m, self.base);
+        for i in order {
+            let couplings = &self.couplings[i][side];
+            let at = i * m - base;
+            if first.is_some() && couplings.is_empty() {
+                continue;
+            }
+            seg.copy_from_slice(&self.rhs[at..at + m]);
+            for &(lr, c, a) in couplings {
+                let c = c as usize;
+                let xc = match c.checked_sub(base).filter(|&l| l < self.x.len()) {
+                    Some(l) => self.x[l],
+                    None => first.expect("the first pass stays in its half")[c],
+                };
+                seg[lr as usize] -= a * xc;
+            }
+            if first.is_none() {
+                self.rhs[at..at + m].copy_from_slice(seg);
+            }
+            self.blocks[i].apply(seg, work);
+            self.x[at..at + m].copy_from_slice(seg);
+        }
+    }
+}
+
 impl SparseLu {
     pub fn new(n: usize, method: Method) -> SparseLu {
         // Sequential factorisations: a fixed operation order keeps results
@@ -315,13 +406,10 @@ impl SparseLu {
                 }
                 _ => Vec::new(),
             },
-            column_work: match method {
-                Method::Columns { ny, .. } => (vec![0.0; ny * NV], vec![0.0; ny * NV]),
-                _ => (Vec::new(), Vec::new()),
-            },
-            sweep_rhs: match method {
-                Method::Columns { .. } => vec![0.0; n],
-                _ => Vec::new(),
+            rows: None,
+            sweep: match method {
+                Method::Columns { ny, .. } => SweepWork::new(n, ny * NV),
+                _ => SweepWork::default(),
             },
             couplings: match method {
                 Method::Columns { nx, .. } => vec![[Vec::new(), Vec::new()]; nx],
@@ -445,20 +533,39 @@ impl SparseLu {
         }
         self.pattern = None;
         self.symbolic = None;
+        self.rows = None;
     }
 
-    /// Row and column equilibration of the assembled values into `scaled`.
+    /// Row equilibration of the assembled values, from the pattern by rows
+    /// ([`Rows`], brought up to date here).
     fn equilibrate(&mut self) -> Result<(), LinearError> {
-        self.row_scale.fill(0.0);
-        for (&r, &v) in self.row_idx.iter().zip(&self.values) {
-            self.row_scale[r] = self.row_scale[r].max(v.abs());
-        }
+        let rows = self
+            .rows
+            .get_or_insert_with(|| Rows::new(self.n, &self.col_ptr, &self.row_idx));
+        rows.refresh(&self.values);
+        let rows = &*rows;
+        self.row_scale
+            .par_chunks_mut(ROW_CHUNK)
+            .enumerate()
+            .for_each(|(c, scales)| {
+                for (i, s) in scales.iter_mut().enumerate() {
+                    let r = c * ROW_CHUNK + i;
+                    let row = &rows.values[rows.ptr[r]..rows.ptr[r + 1]];
+                    *s = row.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+                }
+            });
         if let Some(r) = self.row_scale.iter().position(|&v| v == 0.0) {
             return Err(LinearError::Sparse(format!("empty row {r}")));
         }
         for s in &mut self.row_scale {
             *s = 1.0 / *s;
         }
+        Ok(())
+    }
+
+    /// Column equilibration of the row-equilibrated values into `scaled`,
+    /// for a factorisation.
+    fn equilibrate_columns(&mut self) {
         self.scaled.clear();
         for c in 0..self.n {
             let mut big = 0.0f64;
@@ -472,11 +579,11 @@ impl SparseLu {
                     .push(self.values[k] * self.row_scale[r] * self.col_scale[c]);
             }
         }
-        Ok(())
     }
 
     /// Factors the equilibrated matrix, analysing its pattern if new.
     fn factor(&mut self) -> Result<(), LinearError> {
+        self.equilibrate_columns();
         let err = |e: &dyn std::fmt::Debug| LinearError::Sparse(format!("{e:?}"));
         if self.pattern.is_none() {
             self.pattern = Some(SymbolicSparseColMat::new_checked(
@@ -508,84 +615,151 @@ impl SparseLu {
     }
 
     /// Assembles and factors the column blocks of the current matrix and
-    /// sets aside its entries between x-columns.
+    /// sets aside its entries between x-columns, x-column by x-column in
+    /// parallel from the pattern by rows. Each coupling list holds its
+    /// entries by row and, within a row, by column: the order in which the
+    /// sweep subtracts them from each row.
     fn factor_columns(&mut self) -> Result<(), LinearError> {
-        let Method::Columns { nx, .. } = self.method else {
+        let Method::Columns { nx, ny, .. } = self.method else {
             unreachable!("column blocks of another method")
         };
-        for b in &mut self.columns {
-            b.clear();
-        }
-        for [before, after] in &mut self.couplings {
-            before.clear();
-            after.clear();
-        }
+        let rows = self
+            .rows
+            .as_ref()
+            .expect("brought up to date by equilibrate");
+        let m = ny * NV;
         let local = |k: usize| {
             let (block, var) = (k / NV, k % NV);
             (block % nx, (block / nx) * NV + var)
         };
-        for c in 0..self.n {
-            let (ic, lc) = local(c);
-            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let (ir, lr) = local(self.row_idx[k]);
-                if ir == ic {
-                    self.columns[ic].add(lr, lc as u32, self.values[k]);
-                } else {
-                    let side = usize::from(ic > ir);
-                    self.couplings[ir][side].push((lr as u32, c as u32, self.values[k]));
+        // Every column is factored, and the first failure in x is reported,
+        // whatever the threads did first.
+        let factored: Vec<Result<(), LinearError>> = self
+            .columns
+            .par_iter_mut()
+            .zip(self.couplings.par_iter_mut())
+            .enumerate()
+            .map(|(ir, (block, [before, after]))| {
+                block.clear();
+                before.clear();
+                after.clear();
+                for lr in 0..m {
+                    let r = ((lr / NV) * nx + ir) * NV + lr % NV;
+                    for k in rows.ptr[r]..rows.ptr[r + 1] {
+                        let (ic, lc) = local(rows.col[k] as usize);
+                        let value = rows.values[k];
+                        if ic == ir {
+                            block.add(lr, lc as u32, value);
+                        } else {
+                            let side = if ic > ir { &mut *after } else { &mut *before };
+                            side.push((lr as u32, (ic * m + lc) as u32, value));
+                        }
+                    }
                 }
-            }
-        }
-        for b in &mut self.columns {
-            b.factorise()?;
-        }
-        Ok(())
+                block.factorise()
+            })
+            .collect();
+        factored.into_iter().collect()
     }
 
     /// x ← one symmetric block Gauss–Seidel sweep over the x-columns for
     /// A x = v (unscaled), from x = 0: each column solved exactly by its
-    /// banded factors, with its neighbours' latest values, forward along x
-    /// and back.
+    /// banded factors, with its neighbours' latest values, in two passes.
     ///
-    /// Forward, the columns after column i are still zero, so only the
-    /// couplings to earlier ones count; back, those earlier columns still
-    /// hold the values the forward sweep gave column i, so column i's
-    /// right-hand side less them is kept from the forward sweep and only the
-    /// couplings to later columns are subtracted: each coupling is
-    /// multiplied once a sweep.
-    fn column_sweeps(&mut self, v: &[f64], x: &mut [f64]) {
+    /// The columns are split into two halves at [`sweep_split`]. In the
+    /// first pass the left half is swept forward from the upper wall and the
+    /// right half backward from the lower one; the columns still at zero do
+    /// not count, so each half sees only itself. In the second pass each
+    /// half sweeps back towards its own wall, with the other half's values
+    /// of the first pass. So every column is solved twice and information
+    /// crosses the whole box once each way, as in a forward-then-backward
+    /// sweep, and the two halves of each pass are independent: they run on
+    /// two threads with the same arithmetic as on one.
+    ///
+    /// Each column's right-hand side less its first pass's couplings is
+    /// kept, as the columns they reach are not solved again before it: in
+    /// the second pass only the other side's couplings are subtracted, and
+    /// a column with none keeps its solution.
+    ///
+    /// With `scale`, the right-hand side is v_k / scale_k.
+    fn column_sweeps(&mut self, v: &[f64], scale: Option<&[f64]>, x: &mut [f64]) {
         let Method::Columns { nx, ny, .. } = self.method else {
             unreachable!("column blocks of another method")
         };
-        x.fill(0.0);
-        let (seg, work) = &mut self.column_work;
         let m = ny * NV;
-        let solve = |i: usize, seg: &mut [f64], work: &mut [f64], x: &mut [f64]| {
-            self.columns[i].apply(seg, work);
-            for j in 0..ny {
+        let split = sweep_split(nx);
+        let w = &mut self.sweep;
+        w.rhs.par_chunks_mut(m).enumerate().for_each(|(i, rhs)| {
+            for (j, seg) in rhs.chunks_exact_mut(NV).enumerate() {
                 let k = (j * nx + i) * NV;
-                x[k..k + NV].copy_from_slice(&seg[j * NV..(j + 1) * NV]);
+                match scale {
+                    Some(s) => {
+                        for (l, r) in seg.iter_mut().enumerate() {
+                            *r = v[k + l] / s[k + l];
+                        }
+                    }
+                    None => seg.copy_from_slice(&v[k..k + NV]),
+                }
             }
+        });
+        w.x.fill(0.0);
+        let (blocks, couplings) = (&self.columns[..], &self.couplings[..]);
+        let [left_work, right_work] = &mut w.scratch;
+        {
+            let (left_x, right_x) = w.x.split_at_mut(split * m);
+            let (left_rhs, right_rhs) = w.rhs.split_at_mut(split * m);
+            let mut left = Half {
+                blocks,
+                couplings,
+                m,
+                base: 0,
+                x: left_x,
+                rhs: left_rhs,
+            };
+            let mut right = Half {
+                blocks,
+                couplings,
+                m,
+                base: split * m,
+                x: right_x,
+                rhs: right_rhs,
+            };
+            rayon::join(
+                || left.pass(0..split, BEFORE, None, left_work),
+                || right.pass((split..nx).rev(), AFTER, None, right_work),
+            );
+        }
+        w.first.copy_from_slice(&w.x);
+        let first = &w.first[..];
+        let (left_x, right_x) = w.x.split_at_mut(split * m);
+        let (left_rhs, right_rhs) = w.rhs.split_at_mut(split * m);
+        let mut left = Half {
+            blocks,
+            couplings,
+            m,
+            base: 0,
+            x: left_x,
+            rhs: left_rhs,
         };
-        for i in 0..nx {
-            for j in 0..ny {
-                let k = (j * nx + i) * NV;
-                seg[j * NV..(j + 1) * NV].copy_from_slice(&v[k..k + NV]);
+        let mut right = Half {
+            blocks,
+            couplings,
+            m,
+            base: split * m,
+            x: right_x,
+            rhs: right_rhs,
+        };
+        rayon::join(
+            || left.pass((0..split).rev(), AFTER, Some(first), left_work),
+            || right.pass(split..nx, BEFORE, Some(first), right_work),
+        );
+        let sweep = &w.x;
+        x.par_chunks_mut(nx * NV).enumerate().for_each(|(j, row)| {
+            for (i, seg) in row.chunks_exact_mut(NV).enumerate() {
+                let l = i * m + j * NV;
+                seg.copy_from_slice(&sweep[l..l + NV]);
             }
-            for &(lr, c, a) in &self.couplings[i][0] {
-                seg[lr as usize] -= a * x[c as usize];
-            }
-            self.sweep_rhs[i * m..(i + 1) * m].copy_from_slice(seg);
-            solve(i, seg, work, x);
-        }
-        // The last column of the forward sweep is not solved again.
-        for i in (0..nx.saturating_sub(1)).rev() {
-            seg.copy_from_slice(&self.sweep_rhs[i * m..(i + 1) * m]);
-            for &(lr, c, a) in &self.couplings[i][1] {
-                seg[lr as usize] -= a * x[c as usize];
-            }
-            solve(i, seg, work, x);
-        }
+        });
     }
 
     /// x ≈ A⁻¹ v by one application of [`Method::Columns`]'s sweep to the
@@ -602,7 +776,7 @@ impl SparseLu {
         self.merge_extra();
         self.equilibrate()?;
         self.factor_columns()?;
-        self.column_sweeps(v, x);
+        self.column_sweeps(v, None, x);
         Ok(())
     }
 
@@ -611,8 +785,9 @@ impl SparseLu {
     fn precondition(&mut self, v: &mut [f64]) {
         match self.method {
             Method::Columns { .. } => {
-                let w: Vec<f64> = v.iter().zip(&self.row_scale).map(|(a, s)| a / s).collect();
-                self.column_sweeps(&w, v);
+                let (w, scale) = (v.to_vec(), std::mem::take(&mut self.row_scale));
+                self.column_sweeps(&w, Some(&scale), v);
+                self.row_scale = scale;
             }
             _ => {
                 for (vk, s) in v.iter_mut().zip(&self.row_scale) {
@@ -701,10 +876,11 @@ impl SparseLu {
         let n = self.n;
         let rs = self.row_scale.clone();
         let rs = &rs;
-        let norm = |v: &[f64]| dot(v, v).sqrt();
+        let rows = self.rows.take().expect("brought up to date by equilibrate");
         let r0: Vec<f64> = b.iter().zip(rs).map(|(bi, s)| bi * s).collect();
-        let beta = norm(&r0);
+        let beta = chunked_dot(&r0, &r0).sqrt();
         if beta == 0.0 {
+            self.rows = Some(rows);
             return (Some(vec![0.0; n]), 0);
         }
         let target = tol * beta;
@@ -719,20 +895,17 @@ impl SparseLu {
         for k in 0..max_it {
             let mut z = basis[k].clone();
             self.precondition(&mut z);
-            self.multiply(&z, &mut w);
-            for (wi, s) in w.iter_mut().zip(rs) {
-                *wi *= s;
-            }
-            // Modified Gram-Schmidt.
+            rows.multiply_scaled(&z, rs, &mut w);
+            // Modified Gram-Schmidt: each pass over w takes out one basis
+            // vector's component and forms the next one's (the last pass,
+            // w's norm).
             let mut col = vec![0.0; k + 2];
-            for (i, v) in basis.iter().enumerate() {
-                let d = dot(&w, v);
+            let mut d = chunked_dot(&w, &basis[0]);
+            for i in 0..=k {
                 col[i] = d;
-                for (wi, vi) in w.iter_mut().zip(v) {
-                    *wi -= d * vi;
-                }
+                d = subtract_and_dot(&mut w, d, &basis[i], basis.get(i + 1));
             }
-            let hn = norm(&w);
+            let hn = d.sqrt();
             col[k + 1] = hn;
             for i in 0..k {
                 let (a, b) = (col[i], col[i + 1]);
@@ -767,17 +940,134 @@ impl SparseLu {
                     y[i] = s / h[i][i];
                 }
                 let mut x = vec![0.0; n];
-                for (yi, z) in y.iter().zip(&dirs) {
-                    for (xk, zk) in x.iter_mut().zip(z) {
-                        *xk += yi * zk;
-                    }
-                }
+                x.par_chunks_mut(VECTOR_CHUNK)
+                    .enumerate()
+                    .for_each(|(c, xs)| {
+                        let at = c * VECTOR_CHUNK;
+                        for (yi, z) in y.iter().zip(&dirs) {
+                            for (xk, zk) in xs.iter_mut().zip(&z[at..]) {
+                                *xk += yi * zk;
+                            }
+                        }
+                    });
+                self.rows = Some(rows);
                 return (Some(x), m);
             }
-            basis.push(w.iter().map(|v| v / hn).collect());
+            basis.push(w.par_iter().map(|v| v / hn).collect());
         }
+        self.rows = Some(rows);
         (None, max_it)
     }
+}
+
+/// The assembled pattern by rows: row r's entries at `ptr[r]..ptr[r + 1]`
+/// in increasing column, their positions in the compressed-column values,
+/// and those values in row order (refreshed for each solve). Row r's
+/// product adds its terms in the order [`SparseLu::multiply`] adds them to
+/// y_r, so the two give the same bits, and the rows are independent: the
+/// product runs in parallel.
+struct Rows {
+    ptr: Vec<usize>,
+    col: Vec<u32>,
+    pos: Vec<usize>,
+    values: Vec<f64>,
+}
+
+impl Rows {
+    fn new(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> Rows {
+        let nnz = row_idx.len();
+        let mut ptr = vec![0; n + 1];
+        for &r in row_idx {
+            ptr[r + 1] += 1;
+        }
+        for r in 0..n {
+            ptr[r + 1] += ptr[r];
+        }
+        let mut next = ptr.clone();
+        let (mut col, mut pos) = (vec![0; nnz], vec![0; nnz]);
+        for c in 0..n {
+            for (k, &r) in row_idx
+                .iter()
+                .enumerate()
+                .take(col_ptr[c + 1])
+                .skip(col_ptr[c])
+            {
+                let at = next[r];
+                (col[at], pos[at]) = (c as u32, k);
+                next[r] += 1;
+            }
+        }
+        Rows {
+            ptr,
+            col,
+            pos,
+            values: vec![0.0; nnz],
+        }
+    }
+
+    /// Takes the current values of the compressed columns.
+    fn refresh(&mut self, values: &[f64]) {
+        self.values
+            .par_chunks_mut(VECTOR_CHUNK)
+            .zip(self.pos.par_chunks(VECTOR_CHUNK))
+            .for_each(|(v, pos)| {
+                for (vk, &k) in v.iter_mut().zip(pos) {
+                    *vk = values[k];
+                }
+            });
+    }
+
+    /// y = R A x, R = diag(`scale`).
+    fn multiply_scaled(&self, x: &[f64], scale: &[f64], y: &mut [f64]) {
+        y.par_chunks_mut(ROW_CHUNK).enumerate().for_each(|(c, ys)| {
+            for (i, yi) in ys.iter_mut().enumerate() {
+                let r = c * ROW_CHUNK + i;
+                let mut sum = 0.0;
+                for k in self.ptr[r]..self.ptr[r + 1] {
+                    sum += self.values[k] * x[self.col[k] as usize];
+                }
+                *yi = sum * scale[r];
+            }
+        });
+    }
+}
+
+/// Rows per task of a parallel product ([`Rows::multiply_scaled`]).
+const ROW_CHUNK: usize = 1 << 10;
+
+/// Entries per task of GMRES's vector operations; the dot products add
+/// their chunks' sums in order, so that they do not depend on the threads.
+const VECTOR_CHUNK: usize = 1 << 12;
+
+/// Σ a_k b_k by chunks of [`VECTOR_CHUNK`], in parallel, the chunks' sums
+/// added in order.
+fn chunked_dot(a: &[f64], b: &[f64]) -> f64 {
+    let sums: Vec<f64> = a
+        .par_chunks(VECTOR_CHUNK)
+        .zip(b.par_chunks(VECTOR_CHUNK))
+        .map(|(a, b)| dot(a, b))
+        .collect();
+    sums.iter().sum()
+}
+
+/// w ← w − d v and then w · next (w · w without `next`), in one pass
+/// over w by chunks as [`chunked_dot`].
+fn subtract_and_dot(w: &mut [f64], d: f64, v: &[f64], next: Option<&Vec<f64>>) -> f64 {
+    let sums: Vec<f64> = w
+        .par_chunks_mut(VECTOR_CHUNK)
+        .zip(v.par_chunks(VECTOR_CHUNK))
+        .enumerate()
+        .map(|(c, (w, v))| {
+            for (wi, vi) in w.iter_mut().zip(v) {
+                *wi -= d * vi;
+            }
+            match next {
+                Some(u) => dot(w, &u[c * VECTOR_CHUNK..(c * VECTOR_CHUNK + w.len())]),
+                None => dot(w, w),
+            }
+        })
+        .collect();
+    sums.iter().sum()
 }
 
 /// Σ a_k b_k in eight interleaved partial sums, added in a fixed order: it
@@ -1146,5 +1436,125 @@ mod tests {
             }
             assert!(d.column_sweep(&rhs, &mut x).is_err());
         }
+    }
+
+    /// `nx` columns coupled to their neighbours one and two columns away
+    /// on one side only (`forward`: to the columns before them, else after
+    /// them): block triangular along x.
+    fn one_sided_columns(a: &mut SparseLu, nx: usize, ny: usize, forward: bool) {
+        a.clear();
+        for k in 0..nx * ny * NV {
+            a.add(k, k as u32, 4.0 + (k % 5) as f64);
+            let (b, v) = (k / NV, k % NV);
+            let (i, j) = (b % nx, b / nx);
+            for reach in [1, 2] {
+                let other = if forward {
+                    i.checked_sub(reach)
+                } else {
+                    Some(i + reach)
+                };
+                if let Some(o) = other.filter(|&o| o < nx) {
+                    let c = (j * nx + o) * NV + (v + reach) % NV;
+                    a.add(k, c as u32, -0.7 / reach as f64);
+                }
+            }
+            if j + 1 < ny {
+                a.add(k, (k + nx * NV) as u32, -1.0);
+                a.add(k + nx * NV, k as u32, -0.5);
+            }
+        }
+    }
+
+    /// The two-pass sweep over two halves is exact where the columns are
+    /// coupled to one side only, as a forward-then-backward sweep is: the
+    /// left half's forward pass (or the right half's backward one) solves
+    /// its half, and the other half's second pass, which sees it, solves
+    /// the rest. On odd and even numbers of columns, and on 1 and 2 threads
+    /// with the same bits.
+    #[test]
+    fn the_sweep_is_exact_on_columns_coupled_to_one_side() {
+        for nx in [2, 3, 6, 7] {
+            for forward in [true, false] {
+                let ny = 3;
+                let n = nx * ny * NV;
+                let method = Method::Columns {
+                    nx,
+                    ny,
+                    tolerance: 1e-12,
+                    max_iterations: 10,
+                };
+                let mut d = SparseLu::new(n, Method::Direct);
+                one_sided_columns(&mut d, nx, ny, forward);
+                let rhs: Vec<f64> = (0..n).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+                let mut want = rhs.clone();
+                d.solve(&mut want).unwrap();
+                let big = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let mut runs = Vec::new();
+                for threads in [1, 2] {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .expect("a pool");
+                    let mut c = SparseLu::new(n, method);
+                    one_sided_columns(&mut c, nx, ny, forward);
+                    let mut x = vec![0.0; n];
+                    pool.install(|| c.column_sweep(&rhs, &mut x)).unwrap();
+                    let err = x
+                        .iter()
+                        .zip(&want)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    assert!(err <= 1e-13 * big, "nx {nx}, forward {forward}: {err:e}");
+                    runs.push(x.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+                }
+                assert_eq!(runs[0], runs[1], "nx {nx}: the threads changed the bits");
+            }
+        }
+    }
+
+    /// GMRES's product by rows is the column-wise product bit for bit, and
+    /// its chunked vector operations give the same bits on any number of
+    /// threads, on vectors of several chunks.
+    #[test]
+    fn the_product_by_rows_is_the_product_by_columns() {
+        let n = 3 * VECTOR_CHUNK + 17;
+        let mut a = SparseLu::new(n, Method::Direct);
+        let value = |k: usize| ((k * 7919) % 1013) as f64 / 97.0 - 5.0;
+        for k in 0..n {
+            a.add(k, k as u32, 10.0 + value(k));
+            for step in [1, 37, 1500] {
+                a.add(k, ((k + step) % n) as u32, value(k + step));
+                a.add((k * 3 + step) % n, k as u32, -value(k * step));
+            }
+        }
+        a.merge_extra();
+        let x: Vec<f64> = (0..n).map(|k| value(3 * k + 1)).collect();
+        let mut by_columns = vec![0.0; n];
+        a.multiply(&x, &mut by_columns);
+        let mut rows = Rows::new(n, &a.col_ptr, &a.row_idx);
+        rows.refresh(&a.values);
+        let ones = vec![1.0; n];
+        let mut results = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a pool");
+            let (y, dots) = pool.install(|| {
+                let mut y = vec![0.0; n];
+                rows.multiply_scaled(&x, &ones, &mut y);
+                let mut w = y.clone();
+                let d = chunked_dot(&w, &x);
+                let next = x.clone();
+                let e = subtract_and_dot(&mut w, d, &x, Some(&next));
+                let f = subtract_and_dot(&mut w, e, &next, None);
+                (y, [d, e, f].map(f64::to_bits))
+            });
+            let bits: Vec<u64> = y.iter().map(|v| v.to_bits()).collect();
+            let want: Vec<u64> = by_columns.iter().map(|v| v.to_bits()).collect();
+            assert!(bits == want, "{threads} threads: the products differ");
+            results.push(dots);
+        }
+        assert!(results.iter().all(|r| *r == results[0]), "{results:?}");
     }
 }
