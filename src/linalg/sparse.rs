@@ -347,7 +347,33 @@ struct Half<'a> {
     rhs: &'a mut [f64],
 }
 
-impl Half<'_> {
+impl<'a> Half<'a> {
+    /// The halves before and after x-column `split` of the iterate `x` and
+    /// the right-hand sides `rhs` (m unknowns a column).
+    fn split(
+        blocks: &'a [BlockBanded<NV>],
+        couplings: &'a [[Couplings; 2]],
+        m: usize,
+        split: usize,
+        x: &'a mut [f64],
+        rhs: &'a mut [f64],
+    ) -> [Half<'a>; 2] {
+        let (left_x, right_x) = x.split_at_mut(split * m);
+        let (left_rhs, right_rhs) = rhs.split_at_mut(split * m);
+        let half = |base, x, rhs| Half {
+            blocks,
+            couplings,
+            m,
+            base,
+            x,
+            rhs,
+        };
+        [
+            half(0, left_x, left_rhs),
+            half(split * m, right_x, right_rhs),
+        ]
+    }
+
     /// Solves the columns of `order` in turn, each with its couplings of
     /// `side` subtracted: to the half's latest values, and to the other
     /// half's values in `first` (the second pass; in the first pass a
@@ -705,50 +731,14 @@ impl SparseLu {
         w.x.fill(0.0);
         let (blocks, couplings) = (&self.columns[..], &self.couplings[..]);
         let [left_work, right_work] = &mut w.scratch;
-        {
-            let (left_x, right_x) = w.x.split_at_mut(split * m);
-            let (left_rhs, right_rhs) = w.rhs.split_at_mut(split * m);
-            let mut left = Half {
-                blocks,
-                couplings,
-                m,
-                base: 0,
-                x: left_x,
-                rhs: left_rhs,
-            };
-            let mut right = Half {
-                blocks,
-                couplings,
-                m,
-                base: split * m,
-                x: right_x,
-                rhs: right_rhs,
-            };
-            rayon::join(
-                || left.pass(0..split, BEFORE, None, left_work),
-                || right.pass((split..nx).rev(), AFTER, None, right_work),
-            );
-        }
+        let [mut left, mut right] = Half::split(blocks, couplings, m, split, &mut w.x, &mut w.rhs);
+        rayon::join(
+            || left.pass(0..split, BEFORE, None, left_work),
+            || right.pass((split..nx).rev(), AFTER, None, right_work),
+        );
         w.first.copy_from_slice(&w.x);
         let first = &w.first[..];
-        let (left_x, right_x) = w.x.split_at_mut(split * m);
-        let (left_rhs, right_rhs) = w.rhs.split_at_mut(split * m);
-        let mut left = Half {
-            blocks,
-            couplings,
-            m,
-            base: 0,
-            x: left_x,
-            rhs: left_rhs,
-        };
-        let mut right = Half {
-            blocks,
-            couplings,
-            m,
-            base: split * m,
-            x: right_x,
-            rhs: right_rhs,
-        };
+        let [mut left, mut right] = Half::split(blocks, couplings, m, split, &mut w.x, &mut w.rhs);
         rayon::join(
             || left.pass((0..split).rev(), AFTER, Some(first), left_work),
             || right.pass(split..nx, BEFORE, Some(first), right_work),
