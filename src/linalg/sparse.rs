@@ -8,8 +8,9 @@
 //! elimination structure) is computed once per pattern and reused by every
 //! numeric factorisation.
 //!
-//! Each solve equilibrates rows and columns (the unknowns span φ ~ 1, p ~ 10
-//! Pa and velocities ~ 1e-3 m/s), then either
+//! Each solve equilibrates the rows, and the columns before a
+//! factorisation (the unknowns span φ ~ 1, p ~ 10 Pa and velocities ~ 1e-3
+//! m/s), then either
 //! - [`Method::Direct`]: factors the scaled matrix (faer's sparse LU with
 //!   partial pivoting) and solves; or
 //! - [`Method::Krylov`]: runs GMRES on the row-scaled system, right-
@@ -106,8 +107,9 @@ pub struct SparseLu {
     columns: Vec<BlockBanded<NV>>,
     /// The work vectors of the sweep.
     sweep: SweepWork,
-    /// The pattern by rows, for GMRES's products ([`Rows`]); built when
-    /// the pattern changes.
+    /// The pattern by rows ([`Rows`]), for the row equilibration, the
+    /// column blocks and GMRES's products: built at the first solve after
+    /// the pattern changed, its values taken at every solve.
     rows: Option<Rows>,
     /// The entries of [`Method::Columns`] between x-columns, by the
     /// x-column of their row: (row within the column, the unknown by
@@ -414,7 +416,8 @@ impl<'a> Half<'a> {
 impl SparseLu {
     pub fn new(n: usize, method: Method) -> SparseLu {
         // Sequential factorisations: a fixed operation order keeps results
-        // bit-identical, and the assembly already uses the cores.
+        // bit-identical. The cores are used by the assembly and by the
+        // columns' path (x-columns, rows and fixed chunks in parallel).
         faer::set_global_parallelism(faer::Par::Seq);
         SparseLu {
             n,
