@@ -710,24 +710,28 @@ impl SparseLu {
     /// the second pass only the other side's couplings are subtracted, and
     /// a column with none keeps its solution.
     ///
-    /// With `scale`, the right-hand side is v_k / scale_k.
-    fn column_sweeps(&mut self, v: &[f64], scale: Option<&[f64]>, x: &mut [f64]) {
+    /// `v` holds the right-hand side, divided by the current row scaling
+    /// if `row_scaled` (GMRES's residuals), and becomes x: it is gathered
+    /// by x-column before the sweep.
+    fn column_sweeps(&mut self, v: &mut [f64], row_scaled: bool) {
         let Method::Columns { nx, ny, .. } = self.method else {
             unreachable!("column blocks of another method")
         };
         let m = ny * NV;
         let split = sweep_split(nx);
+        let scale = row_scaled.then_some(&self.row_scale[..]);
         let w = &mut self.sweep;
+        let b = &*v;
         w.rhs.par_chunks_mut(m).enumerate().for_each(|(i, rhs)| {
             for (j, seg) in rhs.chunks_exact_mut(NV).enumerate() {
                 let k = (j * nx + i) * NV;
                 match scale {
                     Some(s) => {
                         for (l, r) in seg.iter_mut().enumerate() {
-                            *r = v[k + l] / s[k + l];
+                            *r = b[k + l] / s[k + l];
                         }
                     }
-                    None => seg.copy_from_slice(&v[k..k + NV]),
+                    None => seg.copy_from_slice(&b[k..k + NV]),
                 }
             }
         });
@@ -747,7 +751,7 @@ impl SparseLu {
             || right.pass(split..nx, BEFORE, Some(first), right_work),
         );
         let sweep = &w.x;
-        x.par_chunks_mut(nx * NV).enumerate().for_each(|(j, row)| {
+        v.par_chunks_mut(nx * NV).enumerate().for_each(|(j, row)| {
             for (i, seg) in row.chunks_exact_mut(NV).enumerate() {
                 let l = i * m + j * NV;
                 seg.copy_from_slice(&sweep[l..l + NV]);
@@ -769,7 +773,8 @@ impl SparseLu {
         self.merge_extra();
         self.equilibrate()?;
         self.factor_columns()?;
-        self.column_sweeps(v, None, x);
+        x.copy_from_slice(v);
+        self.column_sweeps(x, false);
         Ok(())
     }
 
@@ -778,9 +783,7 @@ impl SparseLu {
     fn precondition(&mut self, v: &mut [f64]) {
         match self.method {
             Method::Columns { .. } => {
-                let (w, scale) = (v.to_vec(), std::mem::take(&mut self.row_scale));
-                self.column_sweeps(&w, Some(&scale), v);
-                self.row_scale = scale;
+                self.column_sweeps(v, true);
             }
             _ => {
                 for (vk, s) in v.iter_mut().zip(&self.row_scale) {
