@@ -48,6 +48,24 @@ pub const NAMES: [&str; NV_3D] = [
     "phi", "p", "phi_pl", "p_ss", "us_x", "uf_x", "us_y", "uf_y", "us_z", "uf_z",
 ];
 
+/// A cell as messages name it: (i, j) on a flat z, (i, j, k) on a 3-D grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellName {
+    pub i: usize,
+    pub j: usize,
+    /// The z-layer, on a 3-D grid only.
+    pub k: Option<usize>,
+}
+
+impl std::fmt::Display for CellName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.k {
+            Some(k) => write!(f, "({}, {}, {k})", self.i, self.j),
+            None => write!(f, "({}, {})", self.i, self.j),
+        }
+    }
+}
+
 /// Index arithmetic for a grid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
@@ -136,6 +154,15 @@ impl Layout {
         (c % self.nx, j, c / self.nx)
     }
 
+    /// The cell that holds vector index `k`, as messages name it, and the
+    /// slot.
+    pub fn name(&self, k: usize) -> (CellName, usize) {
+        let (c, j, var) = self.locate(k);
+        let (i, j, kz) = self.cell(c, j);
+        let k = (self.nv == NV_3D).then_some(kz);
+        (CellName { i, j, k }, var)
+    }
+
     /// Slots of the velocities of a block: x and y, and z on a 3-D grid.
     pub fn velocity_slots(&self) -> &'static [usize] {
         if self.nv == NV {
@@ -143,5 +170,47 @@ impl Layout {
         } else {
             &[US, UF, VS, VF, WS, WF]
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout(nz: usize, nv: usize) -> Layout {
+        Layout {
+            nx: 3,
+            ny: 4,
+            nz,
+            periodic_x: false,
+            periodic_z: true,
+            nv,
+            row: 0,
+        }
+        .with_row()
+    }
+
+    #[test]
+    fn messages_name_a_cell_by_its_three_indices_on_a_3d_grid() {
+        // Row j = 2, layer 1, x-index 2: column c = 1 · 3 + 2.
+        let l = layout(2, NV_3D);
+        let k = l.idx(5, 2, P_SS);
+        let (cell, var) = l.name(k);
+        assert_eq!(
+            (cell, var),
+            (
+                CellName {
+                    i: 2,
+                    j: 2,
+                    k: Some(1)
+                },
+                P_SS
+            )
+        );
+        assert_eq!(cell.to_string(), "(2, 2, 1)");
+        // On a flat z the column is the x-index, and the name has two.
+        let l = layout(1, NV);
+        let (cell, var) = l.name(l.idx(2, 3, US));
+        assert_eq!((cell.to_string(), var), ("(2, 3)".to_string(), US));
     }
 }

@@ -12,7 +12,7 @@
 //! h ← h · clamp(0.9 ‖e‖^{-1/3}, 0.2, ω_max).
 
 use super::discretisation::{Bdf, Discretisation, Workspace};
-use super::layout::{Layout, NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
+use super::layout::{CellName, Layout, NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use super::lin::NoJacobian;
 use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
 use crate::mesh::Grid;
@@ -171,21 +171,17 @@ impl Stats {
 pub enum StepError {
     #[error("time step fell below {dt_min:e} s at t = {t} s (last failure: {reason})")]
     StepCollapse { t: f64, dt_min: f64, reason: String },
-    #[error("non-finite {field} in cell ({i}, {j}) at y = {y:.4e} m, t = {t} s")]
+    #[error("non-finite {field} in cell {cell} at y = {y:.4e} m, t = {t} s")]
     NonFinite {
         field: &'static str,
-        i: usize,
-        j: usize,
+        cell: CellName,
         y: f64,
         t: f64,
     },
-    #[error(
-        "{field} = {value:e} outside [0, phi_rcp) in cell ({i}, {j}) at y = {y:.4e} m, t = {t} s"
-    )]
+    #[error("{field} = {value:e} outside [0, phi_rcp) in cell {cell} at y = {y:.4e} m, t = {t} s")]
     OutOfRange {
         field: &'static str,
-        i: usize,
-        j: usize,
+        cell: CellName,
         y: f64,
         value: f64,
         t: f64,
@@ -764,9 +760,9 @@ impl Stepper {
             std::mem::swap(&mut self.trial, &mut self.cand);
             std::mem::swap(&mut self.r, &mut self.r_cand);
         }
-        let (field, i, j, ratio) = self.worst_update(false);
+        let (field, cell, ratio) = self.worst_update(false);
         Err(format!(
-            "Newton did not converge in {} iterations; largest update: {field} in cell ({i}, {j}) \
+            "Newton did not converge in {} iterations; largest update: {field} in cell {cell} \
              at {ratio:.2e} × its tolerance",
             self.opts.newton_max_iter
         ))
@@ -823,7 +819,7 @@ impl Stepper {
 
     /// The unknown with the largest weighted Newton update: (field, i, j, ratio).
     /// With `masked`, only the unknowns of the error norm count.
-    fn worst_update(&self, masked: bool) -> (&'static str, usize, usize, f64) {
+    fn worst_update(&self, masked: bool) -> (&'static str, CellName, f64) {
         let (mut worst, mut at) = (0.0f64, 0usize);
         for k in 0..self.delta.len() {
             if masked && !self.error_mask[k] {
@@ -838,8 +834,8 @@ impl Stepper {
                 }
             }
         }
-        let (i, j, var) = self.disc.layout.locate(at);
-        (super::layout::NAMES[var], i, j, worst)
+        let (cell, var) = self.disc.layout.name(at);
+        (super::layout::NAMES[var], cell, worst)
     }
 
     /// Residual and Jacobian at the candidate `cand` = `trial` + λ `delta`
@@ -971,11 +967,11 @@ impl Stepper {
             .step_by(l.nv)
             .find(|&k| self.trial[k] < floor && self.trial[k] < self.x[k])
         {
-            let (i, j, _) = l.locate(k);
+            let (cell, _) = l.name(k);
             return Attempt::NewtonFailed(format!(
-                "phi = {:e} < 0 in cell ({i}, {j}) at y = {:.4e} m",
+                "phi = {:e} < 0 in cell {cell} at y = {:.4e} m",
                 self.trial[k],
-                self.disc.grid.y.centre(j)
+                self.disc.grid.y.centre(cell.j)
             ));
         }
         self.clip();
@@ -1006,9 +1002,9 @@ impl Stepper {
         self.update_weights();
         let error = self.wrms(&self.delta);
         if self.trace.error {
-            let (field, i, j, ratio) = self.worst_update(true);
+            let (field, cell, ratio) = self.worst_update(true);
             eprintln!(
-                "t {:.4} h {h:.3e} err {error:.3e} worst {field} ({i},{j}) ratio {ratio:.3e}",
+                "t {:.4} h {h:.3e} err {error:.3e} worst {field} {cell} ratio {ratio:.3e}",
                 self.t
             );
         }
@@ -1106,9 +1102,9 @@ impl Stepper {
                 }
                 Attempt::Rejected { error } => {
                     self.stats.rejected_error += 1;
-                    let (field, i, j, ratio) = self.worst_update(true);
+                    let (field, cell, ratio) = self.worst_update(true);
                     last_reason = format!(
-                        "local error {error:.2e} × tolerance; largest: {field} in cell ({i}, {j}) \
+                        "local error {error:.2e} × tolerance; largest: {field} in cell {cell} \
                          at {ratio:.2e} × its weight"
                     );
                     h *= (0.9 * error.powf(-1.0 / 3.0)).clamp(0.1, 0.9);
@@ -1314,13 +1310,12 @@ impl Stepper {
         let l = self.disc.layout;
         let phi_rcp = self.disc.closures.contact.phi_rcp;
         for (k, &v) in self.trial.iter().enumerate() {
-            let (i, j, var) = l.locate(k);
-            let y = self.disc.grid.y.centre(j);
+            let (cell, var) = l.name(k);
+            let y = self.disc.grid.y.centre(cell.j);
             if !v.is_finite() {
                 return Err(StepError::NonFinite {
                     field: super::layout::NAMES[var],
-                    i,
-                    j,
+                    cell,
                     y,
                     t: self.t,
                 });
@@ -1331,8 +1326,7 @@ impl Stepper {
             if var == PHI && (low || v >= phi_rcp) {
                 return Err(StepError::OutOfRange {
                     field: "phi",
-                    i,
-                    j,
+                    cell,
                     y,
                     value: v,
                     t: self.t,
