@@ -409,7 +409,7 @@ fn windowed_residual_equals_full_residual_in_its_rows() {
                         assert_eq!(
                             part[k].to_bits(),
                             full[k].to_bits(),
-                            "{name} in cell ({i}, {j}), window {rows:?}: {} vs {}",
+                            "{name} in column {i} of row {j}, window {rows:?}: {} vs {}",
                             part[k],
                             full[k]
                         );

@@ -154,12 +154,12 @@ impl Layout {
         (c % self.nx, j, c / self.nx)
     }
 
-    /// The cell that holds vector index `k`, as messages name it, and the
-    /// slot.
-    pub fn name(&self, k: usize) -> (CellName, usize) {
-        let (c, j, var) = self.locate(k);
-        let (i, j, kz) = self.cell(c, j);
-        let k = (self.nv == NV_3D).then_some(kz);
+    /// The cell that holds vector index `index`, as messages name it, and
+    /// the slot.
+    pub fn name(&self, index: usize) -> (CellName, usize) {
+        let (c, j, var) = self.locate(index);
+        let (i, j, k) = self.cell(c, j);
+        let k = (self.nv == NV_3D).then_some(k);
         (CellName { i, j, k }, var)
     }
 
@@ -192,22 +192,16 @@ mod tests {
 
     #[test]
     fn messages_name_a_cell_by_its_three_indices_on_a_3d_grid() {
-        // Row j = 2, layer 1, x-index 2: column c = 1 · 3 + 2.
+        // Row j = 3, layer 1, x-index 2: column c = 1 · 3 + 2.
         let l = layout(2, NV_3D);
-        let k = l.idx(5, 2, P_SS);
-        let (cell, var) = l.name(k);
-        assert_eq!(
-            (cell, var),
-            (
-                CellName {
-                    i: 2,
-                    j: 2,
-                    k: Some(1)
-                },
-                P_SS
-            )
-        );
-        assert_eq!(cell.to_string(), "(2, 2, 1)");
+        let (cell, var) = l.name(l.idx(5, 3, P_SS));
+        let expected = CellName {
+            i: 2,
+            j: 3,
+            k: Some(1),
+        };
+        assert_eq!((cell, var), (expected, P_SS));
+        assert_eq!(cell.to_string(), "(2, 3, 1)");
         // On a flat z the column is the x-index, and the name has two.
         let l = layout(1, NV);
         let (cell, var) = l.name(l.idx(2, 3, US));

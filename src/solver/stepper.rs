@@ -817,7 +817,7 @@ impl Stepper {
         sum.sqrt()
     }
 
-    /// The unknown with the largest weighted Newton update: (field, i, j, ratio).
+    /// The unknown with the largest weighted Newton update: (field, cell, ratio).
     /// With `masked`, only the unknowns of the error norm count.
     fn worst_update(&self, masked: bool) -> (&'static str, CellName, f64) {
         let (mut worst, mut at) = (0.0f64, 0usize);
@@ -914,10 +914,11 @@ impl Stepper {
                 at = k;
             }
         }
-        let (i, j, var) = l.locate(at);
+        let (c, j, var) = l.locate(at);
+        let (cell, _) = l.name(at);
         if self.trace.cells {
             for jj in j.saturating_sub(2)..(j + 3).min(l.ny) {
-                let b = l.idx(i, jj, 0);
+                let b = l.idx(c, jj, 0);
                 let s: Vec<String> = (0..l.nv)
                     .map(|v| {
                         format!(
@@ -932,7 +933,7 @@ impl Stepper {
             }
         }
         eprintln!(
-            "  newton it {it} |d|={size:.3e} lambda={lambda} worst {} ({i},{j}) d={:.3e} x={:.3e} merit={:.3e}",
+            "  newton it {it} |d|={size:.3e} lambda={lambda} worst {} {cell} d={:.3e} x={:.3e} merit={:.3e}",
             super::layout::NAMES[var],
             self.delta[at],
             self.trial[at],
