@@ -1310,10 +1310,14 @@ impl Stepper {
     fn check_finite(&self) -> Result<(), StepError> {
         let l = self.disc.layout;
         let phi_rcp = self.disc.closures.contact.phi_rcp;
-        for (k, &v) in self.trial.iter().enumerate() {
+        // The cell is named only for the message: this runs on every attempt.
+        let at = |k: usize| {
             let (cell, var) = l.name(k);
-            let y = self.disc.grid.y.centre(cell.j);
+            (cell, var, self.disc.grid.y.centre(cell.j))
+        };
+        for (k, &v) in self.trial.iter().enumerate() {
             if !v.is_finite() {
+                let (cell, var, y) = at(k);
                 return Err(StepError::NonFinite {
                     field: super::layout::NAMES[var],
                     cell,
@@ -1323,15 +1327,18 @@ impl Stepper {
             }
             // φ may undershoot zero by round-off of the flux balance (as
             // in `attempt`, an inherited undershoot may persist).
-            let low = v < self.opts.phi_floor() && v < self.x[k];
-            if var == PHI && (low || v >= phi_rcp) {
-                return Err(StepError::OutOfRange {
-                    field: "phi",
-                    cell,
-                    y,
-                    value: v,
-                    t: self.t,
-                });
+            if k % l.nv == PHI {
+                let low = v < self.opts.phi_floor() && v < self.x[k];
+                if low || v >= phi_rcp {
+                    let (cell, _, y) = at(k);
+                    return Err(StepError::OutOfRange {
+                        field: "phi",
+                        cell,
+                        y,
+                        value: v,
+                        t: self.t,
+                    });
+                }
             }
         }
         Ok(())
