@@ -59,6 +59,12 @@ const DONOR_EPS: f64 = 1e-12;
 /// is smoothed (docs/NUMERICS.md §2, "Face contents").
 const LIMITER_EPS: f64 = 1e-9;
 
+/// Content [-] added to the upper side of the ratio of the corner scale of
+/// the solid's shear rate across a bed surface
+/// ([`Discretisation::surface_scale`]): over cells of round-off content
+/// (clear fluid, |φ| ≤ 1e-6 accepted) the rate is left as it is.
+const SURFACE_EPS: f64 = 1e-6;
+
 /// The limited change of a content over its cell, from its changes towards
 /// the upstream cell (`a`) and towards the face's other cell (`b`), both
 /// over one width of the cell: L = m(ab) (a + b) / (a² + b² + ε²), with
@@ -223,9 +229,9 @@ struct CellQ {
     dyy: [Lin<2>; 2],
     dzz: [Lin<2>; 2],
     /// ‖D^s‖.
-    strain: Lin<64>,
+    strain: Lin<72>,
     /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D).
-    visc: [Lin<72>; 2],
+    visc: [Lin<80>; 2],
     /// Deviatoric normal strain rates [phase][xx, yy, zz] (zz: 3-D only).
     dev: [[Lin<6>; 3]; 2],
 }
@@ -235,14 +241,15 @@ struct CellQ {
 /// (y, z).
 #[derive(Clone, Copy)]
 struct EdgeQ {
-    /// ∂u_a/∂b per phase.
-    da: [Lin<2>; 2],
-    /// ∂u_b/∂a per phase.
-    db: [Lin<2>; 2],
+    /// ∂u_a/∂b per phase (the solid's scaled above a bed surface when b
+    /// is y: [`Discretisation::surface_scale`]).
+    da: [Lin<4>; 2],
+    /// ∂u_b/∂a per phase (likewise when a is y).
+    db: [Lin<4>; 2],
     /// D_ab per phase.
-    d: [Lin<4>; 2],
+    d: [Lin<6>; 2],
     /// Viscosities per phase: ρs ν^s and η_eff (τ_ab = 2 visc D_ab).
-    visc: [Lin<96>; 2],
+    visc: [Lin<104>; 2],
 }
 
 /// An axis of the grid, and the direction of a face's normal.
@@ -722,7 +729,7 @@ impl Discretisation {
     /// either side weighted as [`Axis::interp_weights`] weighs them; where
     /// `place` is in a cell and the family on faces, the two faces of the
     /// cell, ½ each. A 3-D grid only.
-    fn shear_at(&self, edges: &[EdgeQ], q: Pair, place: &Place) -> Lin<16> {
+    fn shear_at(&self, edges: &[EdgeQ], q: Pair, place: &Place) -> Lin<24> {
         let (qa, qb) = q.axes();
         let on_q = |d: Dir| d == qa || d == qb;
         let candidates = DIRS.map(|d| {
@@ -920,13 +927,22 @@ impl Discretisation {
         out: &mut EdgeQ,
     ) {
         match pair {
-            Pair::Xy => self.shear_rates(
-                pair,
-                (fa, fb),
-                out,
-                |ph, cb| self.u(x, fa, cb, n, ph),
-                |ph, ca| self.v(x, ca, fb, n, ph),
-            ),
+            Pair::Xy => {
+                self.shear_rates(
+                    pair,
+                    (fa, fb),
+                    out,
+                    |ph, cb| self.u(x, fa, cb, n, ph),
+                    |ph, ca| self.v(x, ca, fb, n, ph),
+                );
+                // ∂u^s_x/∂y across y-face fb.
+                if let Some(s) = self.surface_scale(x, pair, fb, fa, n) {
+                    let raw = out.da[0];
+                    out.da[0] = Lin::mul(&s, &raw);
+                    let EdgeQ { da, db, d, .. } = out;
+                    d[0].set_comb(&[(0.5, &da[0]), (0.5, &db[0])]);
+                }
+            }
             Pair::Xz => self.shear_rates(
                 pair,
                 (fa, fb),
@@ -934,14 +950,75 @@ impl Discretisation {
                 |ph, cb| self.u(x, fa, n, cb, ph),
                 |ph, ca| self.w(x, ca, n, fb, ph),
             ),
-            Pair::Yz => self.shear_rates(
-                pair,
-                (fa, fb),
-                out,
-                |ph, cb| self.v(x, n, fa, cb, ph),
-                |ph, ca| self.w(x, n, ca, fb, ph),
-            ),
+            Pair::Yz => {
+                self.shear_rates(
+                    pair,
+                    (fa, fb),
+                    out,
+                    |ph, cb| self.v(x, n, fa, cb, ph),
+                    |ph, ca| self.w(x, n, ca, fb, ph),
+                );
+                // ∂u^s_z/∂y across y-face fa.
+                if let Some(s) = self.surface_scale(x, pair, fa, fb, n) {
+                    let raw = out.db[0];
+                    out.db[0] = Lin::mul(&s, &raw);
+                    let EdgeQ { da, db, d, .. } = out;
+                    d[0].set_comb(&[(0.5, &da[0]), (0.5, &db[0])]);
+                }
+            }
         }
+    }
+
+    /// The scale of the solid's shear rate across y-face `fy` at the edge of
+    /// family `pair` on face `fo` of the pair's other axis, in cell `n` of
+    /// the third. Per column of the edge (the cells either side of face
+    /// `fo`; one at a wall) the ratio r = (2 φ_hi + ε)/φ_lo of the contents
+    /// above and below the face (negative round-off as zero), ε =
+    /// [`SURFACE_EPS`]; the scale is the larger ratio, and 1 (`None`) where
+    /// any column's is at least 1 (always where φ_lo ≤ ε) or at a y-wall.
+    /// Above a bed surface the rate then takes the dilute cell's velocity in
+    /// proportion to its content: a few grains over a sheared surface are
+    /// not dragged by the bed's frictional stress, nor do they shear the
+    /// surface cell. Where the surface steps between the two columns (a
+    /// scarp) the column without a surface at the face leaves the rate as
+    /// it is (docs/NUMERICS.md §2, "Stresses").
+    fn surface_scale(
+        &self,
+        x: At<'_>,
+        pair: Pair,
+        fy: usize,
+        fo: usize,
+        n: usize,
+    ) -> Option<Lin<2>> {
+        let (yl, yh) = self.grid.y.neighbours(fy);
+        let (yl, yh) = (yl?, yh?);
+        let (a, b) = pair.axes();
+        let other = if a == Dir::Y { b } else { a };
+        let (ol, oh) = self.axis(other).neighbours(fo);
+        let content = |jy: usize, io: usize| {
+            let c = if a == Dir::Y {
+                pair.cell(jy, io, n)
+            } else {
+                pair.cell(io, jy, n)
+            };
+            let q = self.cell_var(x, c, PHI);
+            if q.v < 0.0 { Lin::cst(0.0) } else { q }
+        };
+        let mut scale: Option<Lin<2>> = None;
+        for io in [ol, oh].into_iter().flatten() {
+            let (lo, hi) = (content(yl, io), content(yh, io));
+            let num = 2.0 * hi.v + SURFACE_EPS;
+            if num >= lo.v {
+                return None;
+            }
+            let r = num / lo.v;
+            if scale.as_ref().is_none_or(|s| r > s.v) {
+                let mut s = Lin::cst(r);
+                s.grad(2.0 / lo.v, &hi).grad(-r / lo.v, &lo);
+                scale = Some(s);
+            }
+        }
+        scale
     }
 
     /// [`Discretisation::edge_rates`] with `along(phase, cb)`, u_a on face
@@ -1027,7 +1104,7 @@ impl Discretisation {
         self.edge_interp(pair, at, |c| cell(c).p, &mut p);
         self.edge_interp(pair, at, |c| self.cell_var(x, c, PHI), &mut phi);
         let place = Place::edge(pair, at);
-        let mut shear = [Lin::<16>::cst(0.0); 3];
+        let mut shear = [Lin::<24>::cst(0.0); 3];
         for q in [Pair::Xy, Pair::Xz, Pair::Yz] {
             shear[q as usize] = if q == pair {
                 Lin::comb(&[(1.0, &out.d[0])])
@@ -1035,7 +1112,7 @@ impl Discretisation {
                 self.shear_at(&edges[q as usize], q, &place)
             };
         }
-        let mut strain = Lin::<72>::cst(0.0);
+        let mut strain = Lin::<80>::cst(0.0);
         self.strain_norm_3d(
             [&normal[0], &normal[1], &normal[2]],
             [&shear[0], &shear[1], &shear[2]],
@@ -1071,7 +1148,7 @@ impl Discretisation {
             } else {
                 (&cs[..], 0.125)
             };
-            let mut dxy = Lin::<16>::cst(0.0);
+            let mut dxy = Lin::<24>::cst(0.0);
             for &e in cs {
                 dxy.add(w, &corners[e].da[0]).add(w, &corners[e].db[0]);
             }
@@ -1367,10 +1444,19 @@ impl Discretisation {
         }
         let slip = slip_sq.sqrt();
         let drag = c.drag(phi_c.v, slip);
-        let mut beta = Lin::<4>::cst(drag.value + self.beta_floor);
+        let mut beta = Lin::<20>::cst(drag.value + self.beta_floor);
         beta.grad(drag.d_phi, &phi_c);
         if slip > 0.0 {
-            beta.grad(drag.d_slip * slip_n.v / slip, &slip_n);
+            let k = drag.d_slip / slip;
+            beta.grad(k * slip_n.v, &slip_n);
+            let mut tangential = |tv: &[Lin<4>; 2]| {
+                let slip_t = tv[1].v - tv[0].v;
+                beta.grad(k * slip_t, &tv[1]).grad(-k * slip_t, &tv[0]);
+            };
+            tangential(&tv_first);
+            if let Some((_, tv)) = &second {
+                tangential(tv);
+            }
         }
         let dp: Lin<2> = Lin::comb(&[
             (1.0 / face.h, &self.cell_var(x, face.hi, P)),
@@ -1388,7 +1474,7 @@ impl Discretisation {
         // are one edge (its shear stresses cancel, ∂u_n/∂x = 0).
         let flat_normal = self.flat_x && face.dir == Dir::X;
         let flat = |t: &Tangent| self.flat_x && t.dir == Dir::X;
-        let mut accel = Lin::<24>::cst(0.0);
+        let mut accel = Lin::<32>::cst(0.0);
         for phase in 0..2 {
             let row = face.slot + phase;
             let u = if phase == 0 { &us } else { &uf };
@@ -1420,7 +1506,7 @@ impl Discretisation {
                         &edges[e].db[phase]
                     }
                 };
-                let dt: Lin<4> = Lin::comb(&[(0.5, rate(t.edges[0])), (0.5, rate(t.edges[1]))]);
+                let dt: Lin<8> = Lin::comb(&[(0.5, rate(t.edges[0])), (0.5, rate(t.edges[1]))]);
                 accel.add_product(1.0, &tv[phase], &dt);
             };
             if !flat(&first) {
@@ -1995,6 +2081,64 @@ mod tests {
         );
         let face = d.y_face::<false>(0, 2, 0);
         (d, face)
+    }
+
+    /// The scale of the solid's shear rate across a bed surface
+    /// (docs/NUMERICS.md §2): the larger of the two columns' ratios
+    /// (2 φ_hi + ε)/φ_lo where both are below 1, with its gradient; 1 inside
+    /// a bed, on a scarp, in clear fluid and at a y-wall; the same on the
+    /// (y, z) edges of a 3-D grid.
+    #[test]
+    fn the_shear_rate_scale_acts_only_on_top_of_a_bed() {
+        let grid = Grid::solid(
+            Axis::uniform(3, 3e-3, false),
+            Axis::uniform(5, 5e-3, false),
+            Axis::uniform(2, 2e-3, false),
+        );
+        let d = Discretisation::new(
+            grid,
+            Closures::montella2021(),
+            [0.0, -9.81],
+            false,
+            &Numerics::default(),
+        );
+        let l = d.layout;
+        let mut x = vec![0.0; d.len()];
+        // Column by column (the same along z): a bed in rows 0-1, the
+        // row above it dilute in columns 0 and 1 and half full in column
+        // 2, then clear fluid (round-off contents).
+        let top = [1e-3, 2e-3, 0.4];
+        for i in 0..3 {
+            for k in 0..2 {
+                let rows = [0.58, 0.5, top[i], 1e-9, -1e-9];
+                for (j, phi) in rows.into_iter().enumerate() {
+                    x[l.idx_at((i, j, k), PHI)] = phi;
+                }
+            }
+        }
+        let at = At {
+            x: &x,
+            values_only: false,
+        };
+        let phi = |i, j| l.idx_at((i, j, 0), PHI) as u32;
+        // On the surface between columns 0 and 1: column 1's ratio, the larger.
+        let s = d.surface_scale(at, Pair::Xy, 2, 1, 0).expect("a surface");
+        let r = (2.0 * 2e-3 + SURFACE_EPS) / 0.5;
+        assert_eq!(s.v, r);
+        let grad: Vec<_> = s.terms().collect();
+        assert_eq!(grad, vec![(phi(1, 2), 2.0 / 0.5), (phi(1, 1), -r / 0.5)]);
+        // At the x-wall, the one column.
+        let s = d.surface_scale(at, Pair::Xy, 2, 0, 0).expect("a surface");
+        assert_eq!(s.v, (2.0 * 1e-3 + SURFACE_EPS) / 0.5);
+        // Column 2 is more than half as full as the bed below: a scarp.
+        assert!(d.surface_scale(at, Pair::Xy, 2, 2, 0).is_none());
+        // Inside the bed, in clear fluid, at the floor.
+        for fy in [1, 4, 0] {
+            assert!(d.surface_scale(at, Pair::Xy, fy, 1, 0).is_none(), "{fy}");
+        }
+        // A (y, z) edge on the surface, in column 0: both z-cells alike.
+        let s = d.surface_scale(at, Pair::Yz, 2, 1, 0).expect("a surface");
+        assert_eq!(s.v, (2.0 * 1e-3 + SURFACE_EPS) / 0.5);
     }
 
     /// The donor never drains an empty cell: for every face velocity, the
