@@ -228,9 +228,12 @@ struct CellQ {
     dxx: [Lin<2>; 2],
     dyy: [Lin<2>; 2],
     dzz: [Lin<2>; 2],
-    /// ‖D^s‖.
+    /// ‖D^s‖ (at most 28 entries on a flat z; 6 + 24 + 16 + 24 = 70 on a
+    /// 3-D grid: its normal rates and the three families' shear averaged
+    /// from four edges each).
     strain: Lin<72>,
-    /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D).
+    /// Viscosities per phase: ρs ν^s and η_eff (τ = 2 visc dev D); ‖D^s‖,
+    /// P and φ.
     visc: [Lin<80>; 2],
     /// Deviatoric normal strain rates [phase][xx, yy, zz] (zz: 3-D only).
     dev: [[Lin<6>; 3]; 2],
@@ -242,13 +245,16 @@ struct CellQ {
 #[derive(Clone, Copy)]
 struct EdgeQ {
     /// ∂u_a/∂b per phase (the solid's scaled above a bed surface when b
-    /// is y: [`Discretisation::surface_scale`]).
+    /// is y: [`Discretisation::surface_scale`]; two velocities and the
+    /// scale's two contents).
     da: [Lin<4>; 2],
     /// ∂u_b/∂a per phase (likewise when a is y).
     db: [Lin<4>; 2],
-    /// D_ab per phase.
+    /// D_ab per phase (one of da, db scaled at most: 4 + 2).
     d: [Lin<6>; 2],
-    /// Viscosities per phase: ρs ν^s and η_eff (τ_ab = 2 visc D_ab).
+    /// Viscosities per phase: ρs ν^s and η_eff (τ_ab = 2 visc D_ab); on a
+    /// 3-D grid the strain norm (24 normal, 6 own, 2 × 24 averaged shear
+    /// entries at most), P (16) and φ (4).
     visc: [Lin<104>; 2],
 }
 
@@ -728,7 +734,8 @@ impl Discretisation {
     /// where `place` is on a face and the family in cells, the cells
     /// either side weighted as [`Axis::interp_weights`] weighs them; where
     /// `place` is in a cell and the family on faces, the two faces of the
-    /// cell, ½ each. A 3-D grid only.
+    /// cell, ½ each. A 3-D grid only. Four edges at most, of D_q's six
+    /// entries each.
     fn shear_at(&self, edges: &[EdgeQ], q: Pair, place: &Place) -> Lin<24> {
         let (qa, qb) = q.axes();
         let on_q = |d: Dir| d == qa || d == qb;
@@ -981,7 +988,8 @@ impl Discretisation {
     /// not dragged by the bed's frictional stress, nor do they shear the
     /// surface cell. Where the surface steps between the two columns (a
     /// scarp) the column without a surface at the face leaves the rate as
-    /// it is (docs/NUMERICS.md §2, "Stresses").
+    /// it is (docs/NUMERICS.md §2, "The solid's shear across a bed
+    /// surface").
     fn surface_scale(
         &self,
         x: At<'_>,
@@ -1148,6 +1156,7 @@ impl Discretisation {
             } else {
                 (&cs[..], 0.125)
             };
+            // Four corners' da + db (4 + 2 each).
             let mut dxy = Lin::<24>::cst(0.0);
             for &e in cs {
                 dxy.add(w, &corners[e].da[0]).add(w, &corners[e].db[0]);
@@ -1444,6 +1453,7 @@ impl Discretisation {
         }
         let slip = slip_sq.sqrt();
         let drag = c.drag(phi_c.v, slip);
+        // φ^c (2), the normal slip (2) and two tangential slips (2 × 8).
         let mut beta = Lin::<20>::cst(drag.value + self.beta_floor);
         beta.grad(drag.d_phi, &phi_c);
         if slip > 0.0 {
@@ -2067,6 +2077,7 @@ impl Place {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solver::layout::UF;
 
     /// A column of four cells (φ_pl frozen) and the y-face between its
     /// cells 1 and 2.
@@ -2110,7 +2121,7 @@ mod tests {
         let top = [1e-3, 2e-3, 0.4];
         for i in 0..3 {
             for k in 0..2 {
-                let rows = [0.58, 0.5, top[i], 1e-9, -1e-9];
+                let rows = [0.58, 0.5, top[i], -1e-9, 1e-9];
                 for (j, phi) in rows.into_iter().enumerate() {
                     x[l.idx_at((i, j, k), PHI)] = phi;
                 }
@@ -2139,6 +2150,38 @@ mod tests {
         // A (y, z) edge on the surface, in column 0: both z-cells alike.
         let s = d.surface_scale(at, Pair::Yz, 2, 1, 0).expect("a surface");
         assert_eq!(s.v, (2.0 * 1e-3 + SURFACE_EPS) / 0.5);
+        // Over the dilute row the clear fluid's round-off negative content
+        // counts as zero: ε over the dilute content, column 0's the larger.
+        let s = d
+            .surface_scale(at, Pair::Xy, 3, 1, 0)
+            .expect("over a dilute row");
+        assert_eq!(s.v, SURFACE_EPS / 1e-3);
+        // The corner's rates: the solid's ∂u_x/∂y scaled, ∂u_y/∂x and the
+        // fluid's as they are, D_xy their mean.
+        let mut x = x.clone();
+        for i in 1..3 {
+            for (j, u) in [(1, 1e-5), (2, 4e-5)] {
+                x[l.idx_at((i, j, 0), US)] = u;
+                x[l.idx_at((i, j, 0), UF)] = u;
+            }
+            x[l.idx_at((i, 1, 0), VS)] = 3e-6 * i as f64;
+        }
+        let at = At {
+            x: &x,
+            values_only: false,
+        };
+        let mut q = Workspace::new(&d.grid).edges[0][0];
+        d.edge_rates(at, Pair::Xy, (1, 2, 0), &mut q);
+        let h = d.grid.y.centre_distance(2);
+        let raw = (4e-5 - 1e-5) / h;
+        assert!((q.da[1].v - raw).abs() <= 1e-12 * raw);
+        assert!((q.da[0].v - r * raw).abs() <= 1e-12 * raw);
+        for ph in 0..2 {
+            assert_eq!(q.d[ph].v, 0.5 * q.da[ph].v + 0.5 * q.db[ph].v);
+        }
+        let ha = d.grid.x.centre_distance(1);
+        assert!((q.db[0].v - 3e-6 / ha).abs() <= 1e-12 * q.db[0].v);
+        assert_eq!(q.db[1].v, 0.0);
     }
 
     /// The donor never drains an empty cell: for every face velocity, the
