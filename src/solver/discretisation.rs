@@ -925,7 +925,9 @@ impl Discretisation {
 
     /// Shear rates of the edge `(fa, fb, n)` of family `pair` into `out`:
     /// ∂u_a/∂b from u_a either side of face fb, ∂u_b/∂a from u_b either
-    /// side of face fa (zero beyond a wall: no slip).
+    /// side of face fa (zero beyond a wall: no slip); the solid's rate
+    /// across a y-face scaled above a bed surface
+    /// ([`Discretisation::surface_scale`]).
     fn edge_rates(
         &self,
         x: At<'_>,
@@ -934,22 +936,13 @@ impl Discretisation {
         out: &mut EdgeQ,
     ) {
         match pair {
-            Pair::Xy => {
-                self.shear_rates(
-                    pair,
-                    (fa, fb),
-                    out,
-                    |ph, cb| self.u(x, fa, cb, n, ph),
-                    |ph, ca| self.v(x, ca, fb, n, ph),
-                );
-                // ∂u^s_x/∂y across y-face fb.
-                if let Some(s) = self.surface_scale(x, pair, fb, fa, n) {
-                    let raw = out.da[0];
-                    out.da[0] = Lin::mul(&s, &raw);
-                    let EdgeQ { da, db, d, .. } = out;
-                    d[0].set_comb(&[(0.5, &da[0]), (0.5, &db[0])]);
-                }
-            }
+            Pair::Xy => self.shear_rates(
+                pair,
+                (fa, fb),
+                out,
+                |ph, cb| self.u(x, fa, cb, n, ph),
+                |ph, ca| self.v(x, ca, fb, n, ph),
+            ),
             Pair::Xz => self.shear_rates(
                 pair,
                 (fa, fb),
@@ -957,22 +950,26 @@ impl Discretisation {
                 |ph, cb| self.u(x, fa, n, cb, ph),
                 |ph, ca| self.w(x, ca, n, fb, ph),
             ),
-            Pair::Yz => {
-                self.shear_rates(
-                    pair,
-                    (fa, fb),
-                    out,
-                    |ph, cb| self.v(x, n, fa, cb, ph),
-                    |ph, ca| self.w(x, n, ca, fb, ph),
-                );
-                // ∂u^s_z/∂y across y-face fa.
-                if let Some(s) = self.surface_scale(x, pair, fa, fb, n) {
-                    let raw = out.db[0];
-                    out.db[0] = Lin::mul(&s, &raw);
-                    let EdgeQ { da, db, d, .. } = out;
-                    d[0].set_comb(&[(0.5, &da[0]), (0.5, &db[0])]);
-                }
-            }
+            Pair::Yz => self.shear_rates(
+                pair,
+                (fa, fb),
+                out,
+                |ph, cb| self.v(x, n, fa, cb, ph),
+                |ph, ca| self.w(x, n, ca, fb, ph),
+            ),
+        }
+        // The solid's rate across a y-face: ∂u^s_x/∂y (da) at a corner,
+        // ∂u^s_z/∂y (db) at a (y, z) edge.
+        let (fy, fo, along_y) = match pair {
+            Pair::Xy => (fb, fa, true),
+            Pair::Yz => (fa, fb, false),
+            Pair::Xz => return,
+        };
+        if let Some(s) = self.surface_scale(x, pair, fy, fo, n) {
+            let EdgeQ { da, db, d, .. } = out;
+            let rate = if along_y { &mut da[0] } else { &mut db[0] };
+            *rate = Lin::mul(&s, &*rate);
+            d[0].set_comb(&[(0.5, &da[0]), (0.5, &db[0])]);
         }
     }
 
