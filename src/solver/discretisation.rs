@@ -2076,17 +2076,22 @@ mod tests {
     use super::*;
     use crate::solver::layout::UF;
 
-    /// A column of four cells (φ_pl frozen) and the y-face between its
-    /// cells 1 and 2.
-    fn four_cells() -> (Discretisation, Face) {
-        let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
-        let d = Discretisation::new(
+    /// The discretisation of `grid` under gravity along -y, φ_pl frozen.
+    fn untilted(grid: Grid) -> Discretisation {
+        Discretisation::new(
             grid,
             Closures::montella2021(),
             [0.0, -9.81],
             false,
             &Numerics::default(),
-        );
+        )
+    }
+
+    /// A column of four cells (φ_pl frozen) and the y-face between its
+    /// cells 1 and 2.
+    fn four_cells() -> (Discretisation, Face) {
+        let grid = Grid::column(4, 4e-3, 1.0, 3e-4);
+        let d = untilted(grid);
         let face = d.y_face::<false>(0, 2, 0);
         (d, face)
     }
@@ -2103,13 +2108,7 @@ mod tests {
             Axis::uniform(5, 5e-3, false),
             Axis::uniform(2, 2e-3, false),
         );
-        let d = Discretisation::new(
-            grid,
-            Closures::montella2021(),
-            [0.0, -9.81],
-            false,
-            &Numerics::default(),
-        );
+        let d = untilted(grid);
         let l = d.layout;
         let mut x = vec![0.0; d.len()];
         // Column by column (the same along z): a bed in rows 0-1, the
@@ -2298,13 +2297,7 @@ mod tests {
             Axis::uniform(5, 5e-3, false),
             Axis::uniform(3, 3e-3, false),
         );
-        let d = Discretisation::new(
-            grid,
-            Closures::montella2021(),
-            [0.0, -9.81],
-            false,
-            &Numerics::default(),
-        );
+        let d = untilted(grid);
         let f = |p: [f64; 3]| 1.0 + 200.0 * p[0] + 300.0 * p[1] + 500.0 * p[2];
         let pairs = [Pair::Xy, Pair::Xz, Pair::Yz];
         let mut ws = Workspace::new(&d.grid);
