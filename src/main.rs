@@ -59,7 +59,8 @@ enum Command {
         /// Developer diagnostics on stderr: a comma-separated list of
         /// newton[=T] (Newton iterations from t = T), cells (with newton: the
         /// cells around the largest update), error (the local error of every
-        /// attempt), fail (every failed Newton attempt).
+        /// attempt), fail (every failed Newton attempt), linear (the Newton
+        /// and GMRES iterations of every step).
         #[arg(long, value_name = "ITEMS")]
         trace: Option<String>,
     },

@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Developer diagnostics printed to stderr while stepping (they change
-/// nothing): `dilatant run --trace newton=T,cells,error,fail`.
+/// nothing): `dilatant run --trace newton=T,cells,error,fail,linear`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trace {
     /// Every Newton iteration from this simulated time on.
@@ -33,10 +33,14 @@ pub struct Trace {
     pub error: bool,
     /// Every failed Newton attempt.
     pub fail: bool,
+    /// The linear work of every step, its rejected attempts included:
+    /// Newton and GMRES iterations, failed sweeps and factorisations.
+    pub linear: bool,
 }
 
 impl Trace {
-    /// Parses a comma-separated list: `newton[=T]`, `cells`, `error`, `fail`.
+    /// Parses a comma-separated list: `newton[=T]`, `cells`, `error`, `fail`,
+    /// `linear`.
     pub fn parse(spec: &str) -> Result<Trace, String> {
         let mut t = Trace::default();
         for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
@@ -51,9 +55,10 @@ impl Trace {
                 None if item == "cells" => t.cells = true,
                 None if item == "error" => t.error = true,
                 None if item == "fail" => t.fail = true,
+                None if item == "linear" => t.linear = true,
                 _ => {
                     return Err(format!(
-                        "--trace: unknown item `{item}`; valid: newton[=T], cells, error, fail"
+                        "--trace: unknown item `{item}`; valid: newton[=T], cells, error, fail, linear"
                     ));
                 }
             }
@@ -1036,6 +1041,7 @@ impl Stepper {
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
         let before = self.solver.sparse_stats().unwrap_or_default();
         let kept = (self.stats, self.rescue_level, self.rescue_age);
+        let t0 = self.t;
         let spell = self.solver.spell();
         let taken = self.step_inner(h_limit);
         if let Err(StepError::Interrupted { .. }) = taken {
@@ -1051,6 +1057,16 @@ impl Stepper {
             self.stats.krylov_iterations += after.krylov_iterations - before.krylov_iterations;
             self.stats.krylov_fallbacks += after.krylov_fallbacks - before.krylov_fallbacks;
             self.stats.factorisation_ns += after.factorisation_ns - before.factorisation_ns;
+            if self.trace.linear {
+                eprintln!(
+                    "t {t0:.4} {} newton {} krylov {} failed sweeps {} factorisations {}",
+                    if taken.is_ok() { "step" } else { "failed" },
+                    self.stats.newton_iterations - kept.0.newton_iterations,
+                    after.krylov_iterations - before.krylov_iterations,
+                    after.krylov_fallbacks - before.krylov_fallbacks,
+                    after.factorisations - before.factorisations,
+                );
+            }
         }
         taken
     }
@@ -1422,6 +1438,27 @@ mod tests {
     use super::*;
     use crate::closures::Closures;
     use crate::mesh::Grid;
+
+    /// The trace items parse in any order; a bad time or an unknown item
+    /// is refused with the item named and the valid list.
+    #[test]
+    fn the_trace_items_parse_and_bad_ones_are_named() {
+        let t = Trace::parse("linear, newton=47.5,cells").expect("valid items");
+        assert_eq!(
+            t,
+            Trace {
+                newton_from: Some(47.5),
+                cells: true,
+                linear: true,
+                ..Trace::default()
+            }
+        );
+        assert_eq!(Trace::parse("").expect("nothing"), Trace::default());
+        let e = Trace::parse("newton=soon").expect_err("not a time");
+        assert!(e.contains("newton=soon"), "{e}");
+        let e = Trace::parse("error,krylov").expect_err("unknown");
+        assert!(e.contains("`krylov`") && e.contains("linear"), "{e}");
+    }
 
     /// Cells drifted below half the accepted undershoot are emptied in the
     /// state and its history; the grain volume stays what it was; shallower
