@@ -1053,18 +1053,18 @@ impl Stepper {
             return taken;
         }
         if let Some(after) = self.solver.sparse_stats() {
-            self.stats.factorisations += after.factorisations - before.factorisations;
-            self.stats.krylov_iterations += after.krylov_iterations - before.krylov_iterations;
-            self.stats.krylov_fallbacks += after.krylov_fallbacks - before.krylov_fallbacks;
+            let factorisations = after.factorisations - before.factorisations;
+            let krylov = after.krylov_iterations - before.krylov_iterations;
+            let fallbacks = after.krylov_fallbacks - before.krylov_fallbacks;
+            self.stats.factorisations += factorisations;
+            self.stats.krylov_iterations += krylov;
+            self.stats.krylov_fallbacks += fallbacks;
             self.stats.factorisation_ns += after.factorisation_ns - before.factorisation_ns;
             if self.trace.linear {
                 eprintln!(
-                    "t {t0:.4} {} newton {} krylov {} failed sweeps {} factorisations {}",
+                    "t {t0:.4} {} newton {} krylov {krylov} failed sweeps {fallbacks} factorisations {factorisations}",
                     if taken.is_ok() { "step" } else { "failed" },
                     self.stats.newton_iterations - kept.0.newton_iterations,
-                    after.krylov_iterations - before.krylov_iterations,
-                    after.krylov_fallbacks - before.krylov_fallbacks,
-                    after.factorisations - before.factorisations,
                 );
             }
         }
