@@ -427,12 +427,32 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
         counted(split.state()) == counted(whole.state()),
         "the run parted after the interrupt"
     );
-    // Raised from another thread, mid-step or between steps.
+    // Raised from another thread, mid-step or between steps; also on the
+    // Krylov path, whose step refactors and keeps the factors, and whose
+    // pattern grows in its first steps (both in the state).
     let mut raced = stepper();
     let before = interrupted_after(&mut raced, 30);
     assert!(
         raced.state() == before,
         "the interrupted step changed the stepper"
+    );
+    let krylov = Numerics {
+        linear: Linear::Krylov,
+        ..opts.clone()
+    };
+    let mut raced = Stepper::new(tilted(&sim, grid.clone(), &krylov), krylov, 0.0, x.clone());
+    raced.step(f64::INFINITY).expect("steps");
+    let before = interrupted_after(&mut raced, 30);
+    assert!(
+        before
+            .linear
+            .as_ref()
+            .is_some_and(|l| !l.row_idx.is_empty()),
+        "no pattern before the interrupted step"
+    );
+    assert!(
+        raced.state() == before,
+        "the interrupted step changed the Krylov path's stepper"
     );
     // A narrow periodic row, where the column sweep fails on most systems
     // and the direct spell (in the state) changes within a step: an

@@ -247,3 +247,66 @@ fn an_unwritable_output_directory_is_a_clear_error() {
         "{stderr}"
     );
 }
+
+/// A box run extended from a finished leg writes what a run straight to the
+/// end writes, with every linear solver: the checkpoint keeps the sparse
+/// pattern (on which every LU's ordering and rounding depend) and the
+/// lagged factors of `solver.linear = "krylov"`.
+#[test]
+fn a_box_resumes_bit_identically_with_every_linear_solver() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let case = Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/hele-shaw/hele-shaw_quick.toml");
+    let run = |out: &str, end: &str, method: &str| {
+        let output = bin()
+            .arg("run")
+            .arg(&case)
+            .args(["--out", out, "--quiet"])
+            .args(["--set", "mesh.cells_x=6", "--set", "mesh.cells_y=27"])
+            .args([
+                "--set",
+                "time.field_interval=1",
+                "--set",
+                "time.checkpoint_interval=1",
+            ])
+            .args(["--set", &format!("solver.linear={method}")])
+            .args(["--set", &format!("time.end={end}")])
+            .current_dir(d)
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{out}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    };
+    for method in ["columns", "direct", "krylov"] {
+        let (straight, split) = (format!("straight_{method}"), format!("split_{method}"));
+        run(&straight, "4", method);
+        run(&split, "2", method);
+        let output = bin()
+            .args(["run", "--resume", &split, "--quiet", "--set", "time.end=4"])
+            .current_dir(d)
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let mut files: Vec<String> = ["timeseries.csv", "slope.csv", "fronts.csv", "fields.pvd"]
+            .map(String::from)
+            .to_vec();
+        for entry in std::fs::read_dir(d.join(&straight).join("fields")).unwrap() {
+            let name = entry.unwrap().file_name().into_string().unwrap();
+            files.push(format!("fields/{name}"));
+        }
+        assert!(files.len() > 6, "{method}: too few field files: {files:?}");
+        for file in &files {
+            assert!(
+                read(d.join(&straight).join(file)) == read(d.join(&split).join(file)),
+                "{method}: {file} differs after resume"
+            );
+        }
+    }
+}

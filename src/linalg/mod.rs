@@ -12,7 +12,7 @@ pub mod block_banded;
 pub mod sparse;
 
 pub use block_banded::BlockBanded;
-pub use sparse::{Method, SparseLu, SparseStats};
+pub use sparse::{Method, SparseLu, SparseState, SparseStats};
 
 use crate::solver::layout::NV;
 use crate::solver::lin::Sink;
@@ -54,6 +54,42 @@ impl LinearSolver {
     pub fn set_spell(&mut self, spell: (usize, usize)) {
         if let LinearSolver::Sparse(s) = self {
             s.set_spell(spell);
+        }
+    }
+
+    /// The sparse solver's state for a checkpoint ([`SparseState`]); none
+    /// for a column, whose solves depend on the current matrix alone.
+    pub fn sparse_state(&self) -> Option<SparseState> {
+        match self {
+            LinearSolver::Column(_) => None,
+            LinearSolver::Sparse(s) => Some(s.state()),
+        }
+    }
+
+    /// Restores [`LinearSolver::sparse_state`] into a solver that has not
+    /// assembled yet.
+    pub fn restore_sparse(&mut self, state: SparseState) -> Result<(), LinearError> {
+        match self {
+            LinearSolver::Column(_) => Err(LinearError::Sparse(
+                "a sparse solver's state given to the column's solver".into(),
+            )),
+            LinearSolver::Sparse(s) => s.restore(state),
+        }
+    }
+
+    /// Marks the start of a step ([`SparseLu::begin_step`]; nothing for a
+    /// column).
+    pub fn begin_step(&mut self) {
+        if let LinearSolver::Sparse(s) = self {
+            s.begin_step();
+        }
+    }
+
+    /// Puts back what the abandoned step changed in a sparse solver's
+    /// pattern and kept factors ([`SparseLu::abandon_step`]).
+    pub fn abandon_step(&mut self) {
+        if let LinearSolver::Sparse(s) = self {
+            s.abandon_step();
         }
     }
 

@@ -88,6 +88,33 @@ struct Factor {
     lu: Lu<usize, f64>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
+    /// What the factors came from, for a checkpoint: kept by
+    /// [`Method::Krylov`] only, whose factors outlive their solve.
+    source: Option<FactoredMatrix>,
+}
+
+/// The equilibrated matrix R_f A_f C_f of kept factors, on the pattern it
+/// had then, with its scales: factoring it again gives the same factors.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FactoredMatrix {
+    pub col_ptr: Vec<usize>,
+    pub row_idx: Vec<usize>,
+    pub scaled: Vec<f64>,
+    pub row_scale: Vec<f64>,
+    pub col_scale: Vec<f64>,
+}
+
+/// What a checkpoint keeps of a [`SparseLu`] so that a resumed run solves
+/// as the uninterrupted one does, bit for bit. The pattern holds every entry
+/// met so far, which depends on the run's history; the fill-reducing
+/// ordering, and so the rounding of every LU factorisation (the direct
+/// solves, the fallbacks of the iterative ones), depends on the pattern.
+/// [`Method::Krylov`] also keeps factors across solves and steps.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SparseState {
+    pub col_ptr: Vec<usize>,
+    pub row_idx: Vec<usize>,
+    pub factor: Option<FactoredMatrix>,
 }
 
 pub struct SparseLu {
@@ -130,7 +157,19 @@ pub struct SparseLu {
     direct_spell: usize,
     /// The length of the spell after the sweep's next failure.
     next_spell: usize,
+    /// What a step under way changed, to be put back if it is abandoned
+    /// ([`SparseLu::begin_step`]); none outside a step.
+    mark: Option<StepMark>,
     pub stats: SparseStats,
+}
+
+/// The pattern and the kept factors as they were when a step began, taken
+/// when the step first changes them (a pattern that has settled is never
+/// copied).
+#[derive(Default)]
+struct StepMark {
+    pattern: Option<(Vec<usize>, Vec<usize>)>,
+    factor: Option<Option<Factor>>,
 }
 
 /// The entries one window of rows adds during a parallel assembly: its own
@@ -453,6 +492,7 @@ impl SparseLu {
             trail: Trail::default(),
             direct_spell: 0,
             next_spell: 0,
+            mark: None,
             stats: SparseStats::default(),
         }
     }
@@ -535,10 +575,54 @@ impl SparseLu {
         merged
     }
 
+    /// Marks the start of a step: the pattern and the kept factors it
+    /// changes are put back by [`SparseLu::abandon_step`].
+    pub fn begin_step(&mut self) {
+        self.mark = Some(StepMark::default());
+    }
+
+    /// Puts back the pattern and the kept factors of the step begun last
+    /// (an interrupted step), so that the solver is as before it.
+    pub fn abandon_step(&mut self) {
+        let Some(mark) = self.mark.take() else {
+            return;
+        };
+        if let Some((col_ptr, row_idx)) = mark.pattern {
+            self.set_pattern(col_ptr, row_idx);
+        }
+        if let Some(factor) = mark.factor {
+            self.factor = factor;
+        }
+    }
+
+    /// Makes (`col_ptr`, `row_idx`) the pattern, its values zero and no
+    /// entry outside it; the analyses are done again when needed.
+    fn set_pattern(&mut self, col_ptr: Vec<usize>, row_idx: Vec<usize>) {
+        self.col_ptr = col_ptr;
+        self.row_idx = row_idx;
+        self.values = vec![0.0; self.row_idx.len()];
+        self.extra.clear();
+        self.entries_before.fill(0);
+        for &r in &self.row_idx {
+            self.entries_before[r + 1] += 1;
+        }
+        for r in 0..self.n {
+            self.entries_before[r + 1] += self.entries_before[r];
+        }
+        self.pattern = None;
+        self.symbolic = None;
+        self.rows = None;
+    }
+
     /// Merges the entries met outside the pattern into it ([`SparseLu::entries`]).
     fn merge_extra(&mut self) {
         if self.extra.is_empty() {
             return;
+        }
+        if let Some(mark) = &mut self.mark
+            && mark.pattern.is_none()
+        {
+            mark.pattern = Some((self.col_ptr.clone(), self.row_idx.clone()));
         }
         let entries = self.entries();
         self.extra.clear();
@@ -635,11 +719,85 @@ impl SparseLu {
         self.stats.factorisations += 1;
         self.stats.factorisation_ns +=
             u64::try_from(clock.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        self.factor = Some(Factor {
-            lu,
+        let source = matches!(self.method, Method::Krylov { .. }).then(|| FactoredMatrix {
+            col_ptr: self.col_ptr.clone(),
+            row_idx: self.row_idx.clone(),
+            scaled: self.scaled.clone(),
             row_scale: self.row_scale.clone(),
             col_scale: self.col_scale.clone(),
         });
+        let factor = Some(Factor {
+            lu,
+            row_scale: self.row_scale.clone(),
+            col_scale: self.col_scale.clone(),
+            source,
+        });
+        let old = std::mem::replace(&mut self.factor, factor);
+        if let Some(mark) = &mut self.mark
+            && mark.factor.is_none()
+            && matches!(self.method, Method::Krylov { .. })
+        {
+            mark.factor = Some(old);
+        }
+        Ok(())
+    }
+
+    /// The solver's state for a checkpoint ([`SparseState`]).
+    pub fn state(&self) -> SparseState {
+        SparseState {
+            col_ptr: self.col_ptr.clone(),
+            row_idx: self.row_idx.clone(),
+            factor: self.factor.as_ref().and_then(|f| f.source.clone()),
+        }
+    }
+
+    /// Restores a checkpointed [`SparseState`] into a solver of the same
+    /// size that has not assembled yet: its pattern, and the kept factors
+    /// (factored again from their matrix, not counted in the stats).
+    pub fn restore(&mut self, state: SparseState) -> Result<(), LinearError> {
+        let n = self.n;
+        let bad = |what: &str| LinearError::Sparse(format!("checkpointed pattern: {what}"));
+        let check = |col_ptr: &[usize], row_idx: &[usize]| {
+            let ok = col_ptr.len() == n + 1
+                && col_ptr[0] == 0
+                && col_ptr[n] == row_idx.len()
+                && col_ptr.windows(2).all(|w| w[0] <= w[1])
+                && (0..n).all(|c| {
+                    let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+                    rows.windows(2).all(|w| w[0] < w[1]) && rows.last().is_none_or(|&r| r < n)
+                });
+            if ok {
+                Ok(())
+            } else {
+                Err(bad(&format!(
+                    "not a compressed-column pattern of {n} unknowns"
+                )))
+            }
+        };
+        check(&state.col_ptr, &state.row_idx)?;
+        self.set_pattern(state.col_ptr, state.row_idx);
+        self.factor = None;
+        self.mark = None;
+        if let Some(m) = state.factor {
+            check(&m.col_ptr, &m.row_idx)?;
+            if m.scaled.len() != m.row_idx.len() || m.row_scale.len() != n || m.col_scale.len() != n
+            {
+                return Err(bad("the kept factors' matrix has the wrong size"));
+            }
+            let err = |e: &dyn std::fmt::Debug| LinearError::Sparse(format!("{e:?}"));
+            let pattern =
+                SymbolicSparseColMat::new_checked(n, n, m.col_ptr.clone(), None, m.row_idx.clone());
+            let symbolic = SymbolicLu::try_new(pattern.rb()).map_err(|e| err(&e))?;
+            let lu =
+                Lu::try_new_with_symbolic(symbolic, SparseColMatRef::new(pattern.rb(), &m.scaled))
+                    .map_err(|e| err(&e))?;
+            self.factor = Some(Factor {
+                lu,
+                row_scale: m.row_scale.clone(),
+                col_scale: m.col_scale.clone(),
+                source: Some(m),
+            });
+        }
         Ok(())
     }
 

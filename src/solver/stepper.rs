@@ -14,7 +14,7 @@
 use super::discretisation::{Bdf, Discretisation, Workspace};
 use super::layout::{CellName, Layout, NV, NV_3D, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use super::lin::NoJacobian;
-use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu};
+use crate::linalg::{BlockBanded, LinearError, LinearSolver, Method, SparseLu, SparseState};
 use crate::mesh::Grid;
 use crate::numerics::{Linear, Numerics};
 use std::sync::Arc;
@@ -228,6 +228,9 @@ pub struct StepperState {
     /// as the uninterrupted run does.
     #[serde(default)]
     pub linear_spell: (usize, usize),
+    /// The sparse solver's pattern and kept factors (none on the column).
+    #[serde(default)]
+    pub linear: Option<SparseState>,
 }
 
 /// The volume of the cell that holds vector index `k`.
@@ -1034,8 +1037,9 @@ impl Stepper {
     /// concerned; the local error estimate still controls the step.
     ///
     /// An interrupt raised during the step abandons it at the next Newton
-    /// iteration, restores the counters, the rescue level and the linear
-    /// solver's direct spell it changed, and returns
+    /// iteration, restores the counters, the rescue level, the linear
+    /// solver's direct spell and the sparse pattern and kept factors it
+    /// changed, and returns
     /// [`StepError::Interrupted`]: the stepper is as before the step, so a
     /// checkpoint of it continues as the uninterrupted run.
     pub fn step(&mut self, h_limit: f64) -> Result<f64, StepError> {
@@ -1043,6 +1047,7 @@ impl Stepper {
         let kept = (self.stats, self.rescue_level, self.rescue_age);
         let t0 = self.t;
         let spell = self.solver.spell();
+        self.solver.begin_step();
         let taken = self.step_inner(h_limit);
         if let Err(StepError::Interrupted { .. }) = taken {
             let (stats, level, age) = kept;
@@ -1050,6 +1055,7 @@ impl Stepper {
             self.set_rescue(level);
             self.rescue_age = age;
             self.solver.set_spell(spell);
+            self.solver.abandon_step();
             return taken;
         }
         if let Some(after) = self.solver.sparse_stats() {
@@ -1289,6 +1295,7 @@ impl Stepper {
             stats: self.stats,
             stage_steps: self.stage_steps,
             linear_spell: self.solver.spell(),
+            linear: self.solver.sparse_state(),
         }
     }
 
@@ -1314,6 +1321,11 @@ impl Stepper {
         self.set_rescue(s.rescue_level);
         self.rescue_age = s.rescue_age;
         self.solver.set_spell(s.linear_spell);
+        if let Some(linear) = s.linear {
+            self.solver
+                .restore_sparse(linear)
+                .map_err(|e| format!("the checkpoint's linear solver: {e}"))?;
+        }
         Ok(())
     }
 
