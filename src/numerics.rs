@@ -103,6 +103,10 @@ pub struct Numerics {
     /// cell's limited linear reconstruction (§2). The bed-normal faces (y)
     /// always take the donor cell.
     pub along_bed_order: usize,
+    /// The particle pressure on the cells' edges, between the cells side
+    /// by side along the bed (x, z): their linear interpolation, or their
+    /// weighted harmonic mean (§2, "Stresses"). Across y it is linear.
+    pub along_bed_pressure: AlongBedPressure,
     /// Drag floor added to β_d, keeping the solid momentum regular in
     /// clear fluid [kg m^-3 s^-1].
     pub beta_floor: f64,
@@ -154,6 +158,7 @@ impl Default for Numerics {
             upwind_width: 1e-9,
             fluid_upwind_width: 1e-6,
             along_bed_order: 2,
+            along_bed_pressure: AlongBedPressure::Linear,
             beta_floor: 1.0,
             dry_phi: 2e-3,
             dry_time: 1e-4,
@@ -185,6 +190,18 @@ pub enum Linear {
     Direct,
     Krylov,
     Columns,
+}
+
+/// How the particle pressure reaches an edge from the cells beside it along
+/// the bed (`solver.along_bed_pressure`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AlongBedPressure {
+    /// Linear interpolation, as across y.
+    Linear,
+    /// The weighted harmonic mean: an edge between a column with contacts
+    /// and one without carries the weaker side's pressure.
+    Harmonic,
 }
 
 /// A range check: (dotted key, message) on failure.

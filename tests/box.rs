@@ -9,7 +9,7 @@ use common::run;
 use dilatant::case::Case;
 use dilatant::linalg::{Method, SparseLu};
 use dilatant::mesh::{Axis, Grid};
-use dilatant::numerics::{Linear, Numerics};
+use dilatant::numerics::{AlongBedPressure, Linear, Numerics};
 use dilatant::simulation::{Outcome, Simulation, tile_column};
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::init::{state_from_rows, static_bed};
@@ -236,16 +236,19 @@ fn a_tilted_closed_box_conserves_its_grains() {
     let (sim, grid, x) = loose_box(6, 2.0);
     let l = Layout::new(&grid);
     let default = sim.case.solver.krylov_tolerance;
-    for (linear, tolerance) in [
-        (Linear::Direct, default),
-        (Linear::Krylov, default),
-        (Linear::Columns, default),
-        (Linear::Columns, 1e-3),
+    let (linear_p, harmonic_p) = (AlongBedPressure::Linear, AlongBedPressure::Harmonic);
+    for (linear, tolerance, along_bed_pressure) in [
+        (Linear::Direct, default, linear_p),
+        (Linear::Krylov, default, linear_p),
+        (Linear::Columns, default, linear_p),
+        (Linear::Columns, 1e-3, linear_p),
+        (Linear::Columns, default, harmonic_p),
     ] {
         let bound = 5e-14;
         let opts = Numerics {
             linear,
             krylov_tolerance: tolerance,
+            along_bed_pressure,
             ..sim.case.solver.clone()
         };
         let mut s = Stepper::new(tilted(&sim, grid.clone(), &opts), opts, 0.0, x.clone());

@@ -5,7 +5,7 @@
 
 use dilatant::closures::{Closures, Form, StrainRate};
 use dilatant::mesh::{Axis, Grid};
-use dilatant::numerics::Numerics;
+use dilatant::numerics::{AlongBedPressure, Numerics};
 use dilatant::solver::discretisation::{Bdf, Discretisation, Workspace};
 use dilatant::solver::layout::{NAMES, P, P_SS, PHI, PHI_PL, UF, US, VF, VS, WF, WS};
 use dilatant::solver::lin::Sink;
@@ -184,6 +184,14 @@ fn tilted(grid: Grid, c: Closures) -> Discretisation {
     Discretisation::new(grid, c, gravity(25.0), true, &Numerics::default())
 }
 
+/// The numerics with the particle pressure harmonic along the bed.
+fn harmonic() -> Numerics {
+    Numerics {
+        along_bed_pressure: AlongBedPressure::Harmonic,
+        ..Numerics::default()
+    }
+}
+
 #[test]
 fn column_jacobian_matches_finite_differences() {
     for paper in [false, true] {
@@ -247,6 +255,29 @@ fn graded_walled_box_jacobian_matches_finite_differences() {
     }
 }
 
+/// The particle pressure harmonic along the bed (`solver.along_bed_pressure`)
+/// on the graded walled box and on a 3-D box (every edge family), for both
+/// closure sets.
+#[test]
+fn the_harmonic_pressure_along_the_bed_has_the_finite_difference_jacobian() {
+    for paper in [false, true] {
+        let grid = Grid::plane(
+            Axis::graded_both_ends(5, 1.5e-3, 3.0, false),
+            Axis::graded(6, 6e-4, 2.0, false),
+        );
+        let d = Discretisation::new(grid, closures(paper), gravity(25.0), true, &harmonic());
+        assert!(d.harmonic_pressure);
+        check(&d, &format!("graded box, harmonic P, paper {paper}"));
+    }
+    let grid = Grid::solid(
+        Axis::graded_both_ends(3, 9e-4, 2.0, false),
+        Axis::graded(5, 5e-4, 2.0, false),
+        Axis::uniform(3, 9e-4, true),
+    );
+    let d = Discretisation::new(grid, closures(false), gravity(25.0), true, &harmonic());
+    check(&d, "3-D box, harmonic P");
+}
+
 /// A 3-D box (the z-faces and z-fluxes, the edges along x and y, the
 /// six-component strain norm): walls in x and z, graded in x and y, and a
 /// z periodic over three cells, for both closure sets.
@@ -280,7 +311,12 @@ fn three_d_jacobian_matches_finite_differences() {
 /// derivatives.
 #[test]
 fn a_3d_box_is_symmetric_under_swapping_x_and_z() {
-    for (paper, periodic) in [(false, false), (true, false), (false, true)] {
+    for (paper, periodic, numerics) in [
+        (false, false, Numerics::default()),
+        (true, false, Numerics::default()),
+        (false, true, Numerics::default()),
+        (false, false, harmonic()),
+    ] {
         let axis = || {
             if periodic {
                 Axis::uniform(3, 9e-4, true)
@@ -289,13 +325,7 @@ fn a_3d_box_is_symmetric_under_swapping_x_and_z() {
             }
         };
         let grid = Grid::solid(axis(), Axis::graded(5, 5e-4, 2.0, false), axis());
-        let d = Discretisation::new(
-            grid,
-            closures(paper),
-            [0.0, -9.81],
-            true,
-            &Numerics::default(),
-        );
+        let d = Discretisation::new(grid, closures(paper), [0.0, -9.81], true, &numerics);
         let l = d.layout;
         let swap = |v: &[f64]| -> Vec<f64> {
             let mut out = vec![0.0; v.len()];
@@ -487,14 +517,24 @@ fn clear_fluid_rows_are_linear_where_the_closures_say_so() {
 #[test]
 fn a_periodic_row_of_columns_has_the_column_residual_and_jacobian() {
     use dilatant::simulation::tile_column;
-    for paper in [false, true] {
+    // The harmonic pressure along the bed is the linear one between equal
+    // cells: the row is the column with either.
+    for (paper, numerics) in [
+        (false, Numerics::default()),
+        (true, Numerics::default()),
+        (false, harmonic()),
+        (true, harmonic()),
+    ] {
         let column = tilted(Grid::column(12, 1.2e-3, 1.0, 3e-4), closures(paper));
-        let wide = tilted(
+        let wide = Discretisation::new(
             Grid::plane(
                 Axis::uniform(3, 9e-4, true),
                 Axis::uniform(12, 1.2e-3, false),
             ),
             closures(paper),
+            gravity(25.0),
+            true,
+            &numerics,
         );
         let (lc, lw) = (column.layout, wide.layout);
         let xc = state(&column);

@@ -33,7 +33,7 @@ use super::layout::{Layout, P, P_SS, PHI, PHI_PL, US, VS, WS};
 use super::lin::{Lin, Sink, WindowedSink, emit, emit_product};
 use crate::closures::{Closures, strain};
 use crate::mesh::{Axis, Grid};
-use crate::numerics::Numerics;
+use crate::numerics::{AlongBedPressure, Numerics};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -138,6 +138,9 @@ pub struct Discretisation {
     /// Order of the face contents along the bed (x, z): 1, the donor cell;
     /// 2, its limited linear reconstruction (`solver.along_bed_order`).
     pub along_bed_order: usize,
+    /// The particle pressure on the edges between cells side by side along
+    /// the bed (`solver.along_bed_pressure`): harmonic if true, else linear.
+    pub harmonic_pressure: bool,
     /// The grid is one periodic column: x has a single cell that is its own
     /// neighbour, so every x-difference is identically zero and the terms
     /// built from one (x-fluxes, normal stresses on x-faces, shear stresses
@@ -416,6 +419,7 @@ impl Discretisation {
             upwind_width: numerics.upwind_width,
             fluid_upwind_width: numerics.fluid_upwind_width,
             along_bed_order: numerics.along_bed_order,
+            harmonic_pressure: numerics.along_bed_pressure == AlongBedPressure::Harmonic,
             beta_floor: numerics.beta_floor,
             dry_phi: numerics.dry_phi,
             dry_time: numerics.dry_time,
@@ -1060,6 +1064,82 @@ impl Discretisation {
         }
     }
 
+    /// The particle pressure P on edge `at` of family `pair`, harmonic
+    /// along the bed (`solver.along_bed_pressure` = "harmonic"): linear in
+    /// y (across a bed surface, as [`Discretisation::edge_interp`]) and, in
+    /// each row of cells, the weighted harmonic mean 1 / Σ_h (w_h / P_h) of
+    /// the cells side by side along the bed (x, z), so that the contact
+    /// pressure on an edge between a column with contacts and one without
+    /// is that of the weaker side. A row with a wall beside it is linear,
+    /// as in [`Discretisation::edge_interp`]; a row whose cells do not all
+    /// hold a positive P adds nothing. Not for a flat x (the column).
+    fn edge_pressure<'c>(
+        &self,
+        pair: Pair,
+        (fa, fb, n): (usize, usize, usize),
+        get: impl Fn(Cell) -> &'c Lin<4>,
+        out: &mut Lin<16>,
+    ) {
+        let (a, b) = pair.axes();
+        let sides = |d: Dir, f: usize| {
+            let (lo, hi) = self.axis(d).neighbours(f);
+            let (wl, wh) = self.axis(d).interp_weights(f);
+            [(lo, wl), (hi, wh)]
+        };
+        let (sa, sb) = (sides(a, fa), sides(b, fb));
+        out.reset(0.0);
+        // The rows across y: the two sides of the y axis, or one row for an
+        // edge along y (x-z faces).
+        let rows = if a == Dir::Y || b == Dir::Y { 2 } else { 1 };
+        for row in 0..rows {
+            // The row's cells with their weights along the bed, and the
+            // row's weight across y.
+            let mut cells: [(Cell, f64); 4] = [((0, 0, 0), 0.0); 4];
+            let (mut count, mut complete, mut wy) = (0, true, 1.0);
+            for (ka, &(ia, wa)) in sa.iter().enumerate() {
+                for (kb, &(ib, wb)) in sb.iter().enumerate() {
+                    let (w_row, w_bed) = match (a, b) {
+                        (Dir::Y, _) if ka == row => (wa, wb),
+                        (_, Dir::Y) if kb == row => (wb, wa),
+                        (Dir::Y, _) | (_, Dir::Y) => continue,
+                        _ => (1.0, wa * wb),
+                    };
+                    wy = w_row;
+                    if w_bed == 0.0 {
+                        continue;
+                    }
+                    match (ia, ib) {
+                        (Some(ia), Some(ib)) => {
+                            cells[count] = (pair.cell(ia, ib, n), w_bed);
+                            count += 1;
+                        }
+                        _ => complete = false,
+                    }
+                }
+            }
+            if wy == 0.0 || count == 0 {
+                continue;
+            }
+            let cells = &cells[..count];
+            if !complete {
+                for &(c, w) in cells {
+                    out.add(wy * w, get(c));
+                }
+                continue;
+            }
+            if cells.iter().any(|&(c, _)| get(c).v <= 0.0) {
+                continue;
+            }
+            let sum: f64 = cells.iter().map(|&(c, w)| w / get(c).v).sum();
+            let h = 1.0 / sum;
+            out.v += wy * h;
+            for &(c, w) in cells {
+                let p = get(c);
+                out.grad(wy * h * h * w / (p.v * p.v), p);
+            }
+        }
+    }
+
     /// Viscosities of the corner `at` of a flat z, from its own D_xy and the
     /// cells' normal rates, pressure and content interpolated to it.
     fn corner_viscosity(
@@ -1076,7 +1156,11 @@ impl Discretisation {
         let (mut p, mut phi) = (Lin::<16>::cst(0.0), Lin::<4>::cst(0.0));
         self.edge_interp(Pair::Xy, at, |c| cell(c).dxx[0], &mut dxx);
         self.edge_interp(Pair::Xy, at, |c| cell(c).dyy[0], &mut dyy);
-        self.edge_interp(Pair::Xy, at, |c| cell(c).p, &mut p);
+        if self.flat_x || !self.harmonic_pressure {
+            self.edge_interp(Pair::Xy, at, |c| cell(c).p, &mut p);
+        } else {
+            self.edge_pressure(Pair::Xy, at, |c| &cell(c).p, &mut p);
+        }
         self.edge_interp(Pair::Xy, at, |c| self.cell_var(x, c, PHI), &mut phi);
         let mut strain = Lin::<24>::cst(0.0);
         self.strain_norm(&dxx, &dyy, &out.d[0], &mut strain);
@@ -1106,7 +1190,11 @@ impl Discretisation {
         self.edge_interp(pair, at, |c| cell(c).dyy[0], &mut normal[1]);
         self.edge_interp(pair, at, |c| cell(c).dzz[0], &mut normal[2]);
         let (mut p, mut phi) = (Lin::<16>::cst(0.0), Lin::<4>::cst(0.0));
-        self.edge_interp(pair, at, |c| cell(c).p, &mut p);
+        if !self.harmonic_pressure {
+            self.edge_interp(pair, at, |c| cell(c).p, &mut p);
+        } else {
+            self.edge_pressure(pair, at, |c| &cell(c).p, &mut p);
+        }
         self.edge_interp(pair, at, |c| self.cell_var(x, c, PHI), &mut phi);
         let place = Place::edge(pair, at);
         let mut shear = [Lin::<24>::cst(0.0); 3];
