@@ -274,11 +274,7 @@ fn a_box_resumes_bit_identically_with_every_linear_solver() {
             .current_dir(d)
             .output()
             .unwrap();
-        assert!(
-            output.status.success(),
-            "{out}: {}",
-            String::from_utf8_lossy(&output.stderr)
-        );
+        succeeded(&output, out);
     };
     for method in ["columns", "direct", "krylov"] {
         let (straight, split) = (format!("straight_{method}"), format!("split_{method}"));
@@ -289,11 +285,7 @@ fn a_box_resumes_bit_identically_with_every_linear_solver() {
             .current_dir(d)
             .output()
             .unwrap();
-        assert!(
-            output.status.success(),
-            "{}",
-            String::from_utf8_lossy(&output.stderr)
-        );
+        succeeded(&output, &split);
         let mut files: Vec<String> = ["timeseries.csv", "slope.csv", "fronts.csv", "fields.pvd"]
             .map(String::from)
             .to_vec();
@@ -309,4 +301,12 @@ fn a_box_resumes_bit_identically_with_every_linear_solver() {
             );
         }
     }
+}
+
+fn succeeded(output: &std::process::Output, what: &str) {
+    assert!(
+        output.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
 }

@@ -602,6 +602,12 @@ impl SparseLu {
         self.row_idx = row_idx;
         self.values = vec![0.0; self.row_idx.len()];
         self.extra.clear();
+        self.pattern_changed();
+    }
+
+    /// After a new pattern: the entries before each row counted again, and
+    /// the analyses and the pattern by rows dropped (done again when needed).
+    fn pattern_changed(&mut self) {
         self.entries_before.fill(0);
         for &r in &self.row_idx {
             self.entries_before[r + 1] += 1;
@@ -637,16 +643,7 @@ impl SparseLu {
         for c in 0..self.n {
             self.col_ptr[c + 1] += self.col_ptr[c];
         }
-        self.entries_before.fill(0);
-        for &r in &self.row_idx {
-            self.entries_before[r + 1] += 1;
-        }
-        for r in 0..self.n {
-            self.entries_before[r + 1] += self.entries_before[r];
-        }
-        self.pattern = None;
-        self.symbolic = None;
-        self.rows = None;
+        self.pattern_changed();
     }
 
     /// Row equilibration of the assembled values, from the pattern by rows
