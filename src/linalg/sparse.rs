@@ -88,9 +88,10 @@ struct Factor {
     lu: Lu<usize, f64>,
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
-    /// What the factors came from, for a checkpoint: kept by
-    /// [`Method::Krylov`] only, whose factors outlive their solve.
-    source: Option<FactoredMatrix>,
+    /// The pattern and equilibrated values the factors came from, for a
+    /// checkpoint: kept by [`Method::Krylov`] only, whose factors outlive
+    /// their solve.
+    source: Option<(Vec<usize>, Vec<usize>, Vec<f64>)>,
 }
 
 /// The equilibrated matrix R_f A_f C_f of kept factors, on the pattern it
@@ -716,12 +717,12 @@ impl SparseLu {
         self.stats.factorisations += 1;
         self.stats.factorisation_ns +=
             u64::try_from(clock.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        let source = matches!(self.method, Method::Krylov { .. }).then(|| FactoredMatrix {
-            col_ptr: self.col_ptr.clone(),
-            row_idx: self.row_idx.clone(),
-            scaled: self.scaled.clone(),
-            row_scale: self.row_scale.clone(),
-            col_scale: self.col_scale.clone(),
+        let source = matches!(self.method, Method::Krylov { .. }).then(|| {
+            (
+                self.col_ptr.clone(),
+                self.row_idx.clone(),
+                self.scaled.clone(),
+            )
         });
         let factor = Some(Factor {
             lu,
@@ -744,7 +745,16 @@ impl SparseLu {
         SparseState {
             col_ptr: self.col_ptr.clone(),
             row_idx: self.row_idx.clone(),
-            factor: self.factor.as_ref().and_then(|f| f.source.clone()),
+            factor: self.factor.as_ref().and_then(|f| {
+                let (col_ptr, row_idx, scaled) = f.source.clone()?;
+                Some(FactoredMatrix {
+                    col_ptr,
+                    row_idx,
+                    scaled,
+                    row_scale: f.row_scale.clone(),
+                    col_scale: f.col_scale.clone(),
+                })
+            }),
         }
     }
 
@@ -790,9 +800,9 @@ impl SparseLu {
                     .map_err(|e| err(&e))?;
             self.factor = Some(Factor {
                 lu,
-                row_scale: m.row_scale.clone(),
-                col_scale: m.col_scale.clone(),
-                source: Some(m),
+                row_scale: m.row_scale,
+                col_scale: m.col_scale,
+                source: Some((m.col_ptr, m.row_idx, m.scaled)),
             });
         }
         Ok(())
