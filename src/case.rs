@@ -1008,9 +1008,10 @@ impl Case {
         out
     }
 
-    /// Things in a valid case that will not happen as written (output
-    /// requests that are dropped).
+    /// Things in a valid case that will not happen as written: output
+    /// requests that are dropped, a fine layer below the bed's top.
     pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
         let t = &self.time;
         let late: Vec<String> = t
             .profiles
@@ -1019,15 +1020,27 @@ impl Case {
             .filter(|(_, tp)| tp.is_finite() && **tp > t.end)
             .map(|(k, tp)| format!("entry {} = {tp} s", k + 1))
             .collect();
-        if late.is_empty() {
-            Vec::new()
-        } else {
-            vec![format!(
+        if !late.is_empty() {
+            out.push(format!(
                 "time.profiles: {} after time.end = {} s: not written",
                 late.join(", "),
                 t.end
-            )]
+            ));
         }
+        // The settled bed's top, at the packing it is built with (the
+        // plastic fraction when only that is given, a little looser).
+        let m = &self.mesh;
+        let packing = self.bed.phi0.or(self.bed.phi_pl0).unwrap_or(DEFAULT_PHI0);
+        let bed = self.bed.grain_volume / packing;
+        if m.fine_height > 0.0 && m.fine_height < bed {
+            out.push(format!(
+                "mesh.fine_height: {} m is below the settled bed's top (~{:.2} mm): the bed \
+                 surface lies in the cells growing above the fine layer",
+                number(m.fine_height),
+                bed * 1e3
+            ));
+        }
+        out
     }
 
     /// Bed-normal and down-slope gravity after the tilt, [g_x, g_y].
@@ -1345,6 +1358,34 @@ mod tests {
 
     fn parse(src: &str) -> Result<Case, CaseErrors> {
         Case::parse(src, "test.toml", "test", &[])
+    }
+
+    #[test]
+    fn a_fine_layer_below_the_bed_top_is_warned_of() {
+        let box_case = |h: f64| {
+            Case::parse(
+                "",
+                "t",
+                "t",
+                &[
+                    "mesh.grading=1".into(),
+                    "mesh.cells_y=90".into(),
+                    "mesh.fine_cells=60".into(),
+                    format!("mesh.fine_height={h}"),
+                ],
+            )
+            .unwrap()
+        };
+        // The default bed: 3.05 mm of grains at φ0 = 0.592, 5.15 mm thick.
+        let thin = box_case(0.004).warnings();
+        assert_eq!(thin.len(), 1, "{thin:?}");
+        assert!(
+            thin[0].starts_with("mesh.fine_height: 0.004 m"),
+            "{}",
+            thin[0]
+        );
+        assert!(thin[0].contains("5.15 mm"), "{}", thin[0]);
+        assert!(box_case(0.008).warnings().is_empty());
     }
 
     #[test]

@@ -484,7 +484,7 @@ impl Simulation {
         times
     }
 
-    /// Warnings about the case itself (output requests that are dropped).
+    /// Warnings about the case itself ([`Case::warnings`]).
     pub fn case_warnings(&self) -> Vec<String> {
         self.case.warnings()
     }
