@@ -23,7 +23,8 @@
 //!   inward, then back, the halves on two threads), each column solved
 //!   exactly by the banded LU of the 1-D path; solved directly when
 //!   it does not converge, and after repeated failures a spell of the
-//!   next systems too (0, 1, 2, 4, … up to `DIRECT_SPELL`) before the
+//!   next systems (0, 1, 2, 4, … up to `FACTOR_SPELL`) by GMRES on the
+//!   factors of that direct solve, as [`Method::Krylov`] does, before the
 //!   sweep is tried again.
 //!
 //! Every preconditioner maps a row-scaled residual r to M⁻¹ r ≈ (R A)⁻¹ r =
@@ -56,7 +57,9 @@ pub enum Method {
     /// [`crate::solver::layout`]), each column solved exactly by the banded
     /// LU of the 1-D path in a symmetric block Gauss–Seidel sweep
     /// (`SparseLu::column_sweeps`). Solved directly after
-    /// `max_iterations` without convergence.
+    /// `max_iterations` without convergence; after repeated failures the
+    /// next systems are preconditioned by that solve's factors instead
+    /// (a spell, [`FACTOR_SPELL`]).
     Columns {
         nx: usize,
         ny: usize,
@@ -89,8 +92,8 @@ struct Factor {
     row_scale: Vec<f64>,
     col_scale: Vec<f64>,
     /// The pattern and equilibrated values the factors came from, for a
-    /// checkpoint: kept by [`Method::Krylov`] only, whose factors outlive
-    /// their solve.
+    /// checkpoint: kept by the methods whose factors outlive their solve
+    /// ([`SparseLu::keeps_factors`]).
     source: Option<(Vec<usize>, Vec<usize>, Vec<f64>)>,
 }
 
@@ -110,7 +113,8 @@ pub struct FactoredMatrix {
 /// met so far, which depends on the run's history; the fill-reducing
 /// ordering, and so the rounding of every LU factorisation (the direct
 /// solves, the fallbacks of the iterative ones), depends on the pattern.
-/// [`Method::Krylov`] also keeps factors across solves and steps.
+/// [`Method::Krylov`] also keeps factors across solves and steps, and
+/// [`Method::Columns`] during a spell.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SparseState {
     pub col_ptr: Vec<usize>,
@@ -153,9 +157,9 @@ pub struct SparseLu {
     entries_before: Vec<usize>,
     /// The positions of a sequential assembly's additions.
     trail: Trail,
-    /// Solves of [`Method::Columns`] left to be solved directly after the
-    /// sweep failed.
-    direct_spell: usize,
+    /// Solves of [`Method::Columns`] left to be preconditioned by the
+    /// kept factors after the sweep failed.
+    factor_spell: usize,
     /// The length of the spell after the sweep's next failure.
     next_spell: usize,
     /// What a step under way changed, to be put back if it is abandoned
@@ -327,14 +331,20 @@ impl WindowedSink for SparseLu {
     }
 }
 
-/// The longest spell of [`Method::Columns`] solves done directly after the
-/// sweep failed, before the sweep is tried again. A failure right after a
-/// spell doubles the next spell (0, 1, 2, 4, … up to this), a sweep that
-/// converges ends the doubling: where one sweep is a poor inverse (columns
-/// coupled as strongly as the cells within one, as in a narrow periodic
-/// row) every solve would otherwise fail first, while a large box whose
-/// sweep fails now and then pays one factorisation a failure.
-const DIRECT_SPELL: usize = 32;
+/// The longest spell of [`Method::Columns`] solves preconditioned by the
+/// factors of the direct solve that followed a failed sweep, before the
+/// sweep is tried again. A failure right after a spell doubles the next
+/// spell (0, 1, 2, 4, … up to this), a sweep that converges ends the
+/// doubling: where one sweep is a poor inverse (columns coupled as strongly
+/// as the cells within one, as in a narrow periodic row) every solve would
+/// otherwise fail first, while a large box whose sweep fails now and then
+/// pays one factorisation a failure. Within a spell the systems are those
+/// of the next Newton iterations and steps, close to the factored one:
+/// GMRES on its factors takes a few iterations, and a system it does not
+/// solve within the iteration limit is factored afresh (as
+/// [`Method::Krylov`] does), its factors kept for the rest of the spell.
+/// They are dropped when the spell ends.
+const FACTOR_SPELL: usize = 32;
 
 /// Entries of the pattern per task of the merge of a parallel assembly.
 const MERGE_CHUNK: usize = 1 << 14;
@@ -342,6 +352,15 @@ const MERGE_CHUNK: usize = 1 << 14;
 /// Entries of one x-column's rows on one side of it: (row within the
 /// column, the unknown by x-column as in [`SweepWork`], value).
 type Couplings = Vec<(u32, u32, f64)>;
+
+/// What right-preconditions a GMRES solve ([`SparseLu::gmres`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Preconditioner {
+    /// One application of [`SparseLu::column_sweeps`] to the current matrix.
+    Sweep,
+    /// The kept factors (of an earlier matrix).
+    Factors,
+}
 
 /// The couplings of a column to the x-columns before it and after it.
 const BEFORE: usize = 0;
@@ -491,7 +510,7 @@ impl SparseLu {
             parts: Vec::new(),
             entries_before: vec![0; n + 1],
             trail: Trail::default(),
-            direct_spell: 0,
+            factor_spell: 0,
             next_spell: 0,
             mark: None,
             stats: SparseStats::default(),
@@ -516,14 +535,14 @@ impl SparseLu {
     /// The direct-solve spell of [`Method::Columns`]: (solves left in it,
     /// the length of the next), for a checkpoint.
     pub fn spell(&self) -> (usize, usize) {
-        (self.direct_spell, self.next_spell)
+        (self.factor_spell, self.next_spell)
     }
 
     /// Restores [`Self::spell`] from a checkpoint, so that a resumed run
     /// solves its next systems as the uninterrupted one does.
     pub fn set_spell(&mut self, (left, next): (usize, usize)) {
-        self.direct_spell = left.min(DIRECT_SPELL);
-        self.next_spell = next.min(DIRECT_SPELL);
+        self.factor_spell = left.min(FACTOR_SPELL);
+        self.next_spell = next.min(FACTOR_SPELL);
     }
 
     /// Zeroes the matrix for a new assembly (the pattern stays).
@@ -717,27 +736,39 @@ impl SparseLu {
         self.stats.factorisations += 1;
         self.stats.factorisation_ns +=
             u64::try_from(clock.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        let source = matches!(self.method, Method::Krylov { .. }).then(|| {
+        let source = self.keeps_factors().then(|| {
             (
                 self.col_ptr.clone(),
                 self.row_idx.clone(),
                 self.scaled.clone(),
             )
         });
-        let factor = Some(Factor {
+        self.replace_factor(Some(Factor {
             lu,
             row_scale: self.row_scale.clone(),
             col_scale: self.col_scale.clone(),
             source,
-        });
+        }));
+        Ok(())
+    }
+
+    /// Whether factors outlive the solve that made them: always with
+    /// [`Method::Krylov`], during a spell with [`Method::Columns`].
+    fn keeps_factors(&self) -> bool {
+        !matches!(self.method, Method::Direct)
+    }
+
+    /// Makes `factor` the kept factors, the old ones marked for
+    /// [`SparseLu::abandon_step`] the first time a step changes them.
+    fn replace_factor(&mut self, factor: Option<Factor>) {
         let old = std::mem::replace(&mut self.factor, factor);
+        let keeps = self.keeps_factors();
         if let Some(mark) = &mut self.mark
             && mark.factor.is_none()
-            && matches!(self.method, Method::Krylov { .. })
+            && keeps
         {
             mark.factor = Some(old);
         }
-        Ok(())
     }
 
     /// The solver's state for a checkpoint ([`SparseState`]).
@@ -943,14 +974,14 @@ impl SparseLu {
         Ok(())
     }
 
-    /// v ← M⁻¹ v ≈ (R A)⁻¹ v, the preconditioner of the method, for a
-    /// row-scaled residual v (R the current row scaling).
-    fn precondition(&mut self, v: &mut [f64]) {
-        match self.method {
-            Method::Columns { .. } => {
+    /// v ← M⁻¹ v ≈ (R A)⁻¹ v, the preconditioner `by`, for a row-scaled
+    /// residual v (R the current row scaling).
+    fn precondition(&mut self, v: &mut [f64], by: Preconditioner) {
+        match by {
+            Preconditioner::Sweep => {
                 self.column_sweeps(v, true);
             }
-            _ => {
+            Preconditioner::Factors => {
                 for (vk, s) in v.iter_mut().zip(&self.row_scale) {
                     *vk /= s;
                 }
@@ -980,30 +1011,38 @@ impl SparseLu {
             Method::Krylov {
                 tolerance,
                 max_iterations,
-            } if self.factor.is_some() => Some((tolerance, max_iterations)),
+            } if self.factor.is_some() => {
+                Some((tolerance, max_iterations, Preconditioner::Factors))
+            }
             Method::Columns {
                 tolerance,
                 max_iterations,
                 ..
             } => {
-                if self.direct_spell > 0 {
-                    self.direct_spell -= 1;
-                    None
+                if self.factor_spell > 0 {
+                    self.factor_spell -= 1;
+                    self.factor.is_some().then_some((
+                        tolerance,
+                        max_iterations,
+                        Preconditioner::Factors,
+                    ))
                 } else {
                     self.factor_columns()?;
-                    Some((tolerance, max_iterations))
+                    Some((tolerance, max_iterations, Preconditioner::Sweep))
                 }
             }
             _ => None,
         };
-        let sweep = matches!(self.method, Method::Columns { .. }) && krylov.is_some();
+        let sweep = matches!(krylov, Some((_, _, Preconditioner::Sweep)));
         let solved = match krylov {
-            Some((tolerance, max_iterations)) => {
-                let (x, iterations) = self.gmres(b, tolerance, max_iterations);
+            Some((tolerance, max_iterations, by)) => {
+                let (x, iterations) = self.gmres(b, tolerance, max_iterations, by);
                 self.stats.krylov_iterations += iterations;
                 if let Some(x) = x {
                     b.copy_from_slice(&x);
-                    self.next_spell = 0;
+                    if sweep {
+                        self.next_spell = 0;
+                    }
                     true
                 } else {
                     self.stats.krylov_fallbacks += 1;
@@ -1016,12 +1055,19 @@ impl SparseLu {
             self.factor()?;
             self.apply_factor(b);
             if sweep {
-                // The sweep failed: the next systems are solved directly,
-                // then the sweep is tried again; twice as many if it fails
-                // again then.
-                self.direct_spell = self.next_spell;
-                self.next_spell = (2 * self.next_spell).clamp(1, DIRECT_SPELL);
+                // The sweep failed: the next systems are preconditioned by
+                // these factors, then the sweep is tried again; twice as
+                // many if it fails again then.
+                self.factor_spell = self.next_spell;
+                self.next_spell = (2 * self.next_spell).clamp(1, FACTOR_SPELL);
             }
+        }
+        if matches!(self.method, Method::Columns { .. })
+            && self.factor_spell == 0
+            && self.factor.is_some()
+        {
+            // The spell is over (or there is none): its factors go.
+            self.replace_factor(None);
         }
         if b.iter().any(|v| !v.is_finite()) {
             return Err(LinearError::Sparse("non-finite solution".into()));
@@ -1030,10 +1076,16 @@ impl SparseLu {
     }
 
     /// GMRES (unrestarted, at most `max_it` iterations) on R A x = R b with
-    /// R the current row scaling, right-preconditioned by the kept factors;
-    /// x0 = 0. Returns the solution if ‖R (b - A x)‖ ≤ tol ‖R b‖, and the
+    /// R the current row scaling, right-preconditioned `by` the sweep or
+    /// the kept factors; x0 = 0. Returns the solution if ‖R (b - A x)‖ ≤ tol ‖R b‖, and the
     /// iterations taken.
-    fn gmres(&mut self, b: &[f64], tol: f64, max_it: usize) -> (Option<Vec<f64>>, usize) {
+    fn gmres(
+        &mut self,
+        b: &[f64],
+        tol: f64,
+        max_it: usize,
+        by: Preconditioner,
+    ) -> (Option<Vec<f64>>, usize) {
         let n = self.n;
         let rs = self.row_scale.clone();
         let rs = &rs;
@@ -1055,7 +1107,7 @@ impl SparseLu {
         let mut w = vec![0.0; n];
         for k in 0..max_it {
             let mut z = basis[k].clone();
-            self.precondition(&mut z);
+            self.precondition(&mut z, by);
             rows.multiply_scaled(&z, rs, &mut w);
             // Modified Gram-Schmidt: each pass over w takes out one basis
             // vector's component and forms the next one's (the last pass,
@@ -1459,11 +1511,12 @@ mod tests {
         }
     }
 
-    /// Where the column sweep fails, the next systems are solved directly
-    /// (no GMRES iterations, a factorisation each), then the sweep is tried
-    /// again; every solution is the direct one.
+    /// Where the column sweep fails, the system is solved directly and the
+    /// next ones by GMRES on its factors (no sweep, no factorisation while
+    /// they solve them), then the sweep is tried again; every solution is
+    /// the direct one.
     #[test]
-    fn after_a_failed_sweep_the_columns_method_solves_directly_for_a_spell() {
+    fn after_a_failed_sweep_the_columns_method_solves_on_the_kept_factors_for_a_spell() {
         let (nx, ny) = (2, 3);
         let n = nx * ny * NV;
         // Two columns coupled as strongly as the cells within one, unknown
@@ -1483,37 +1536,108 @@ mod tests {
             }
         };
         // Failure k (k = 1, 2, …) is followed by a spell of 0, 1, 2, 4, …
-        // direct solves, at most DIRECT_SPELL.
+        // solves, at most FACTOR_SPELL, each one GMRES iteration on the
+        // failure's factors (the same matrix).
         let mut spell = 0;
-        let (mut sweeps, mut factorisations) = (0, 0);
+        let (mut iterations, mut factorisations) = (0, 0);
         for failure in 1..=8 {
             solve(&mut c);
-            sweeps += 1;
+            iterations += 2;
             factorisations += 1;
             assert_eq!(
                 (c.stats.krylov_iterations, c.stats.krylov_fallbacks),
-                (2 * sweeps, failure),
+                (iterations, failure),
                 "failure {failure}"
             );
+            assert!(c.factor.is_some() == (spell > 0), "kept only for a spell");
             for _ in 0..spell {
                 solve(&mut c);
             }
-            factorisations += spell;
+            iterations += spell;
             assert_eq!(
-                c.stats.krylov_iterations,
-                2 * sweeps,
-                "no sweep during the spell"
+                c.stats.krylov_iterations, iterations,
+                "one iteration a solve of the spell"
             );
             assert_eq!(c.stats.factorisations, factorisations);
-            spell = (2 * spell).clamp(1, DIRECT_SPELL);
+            assert!(c.factor.is_none(), "dropped at the spell's end");
+            spell = (2 * spell).clamp(1, FACTOR_SPELL);
         }
-        assert_eq!(spell, DIRECT_SPELL);
+        assert_eq!(spell, FACTOR_SPELL);
+    }
+
+    /// A system of the spell that GMRES does not solve on the kept factors
+    /// within the limit is factored afresh, and those factors serve the
+    /// rest of the spell.
+    #[test]
+    fn a_spell_refactors_a_system_its_factors_do_not_solve() {
+        let (nx, ny) = (2, 3);
+        let n = nx * ny * NV;
+        let (mut c, rhs) = short_sweeps(nx, ny);
+        let solve = |c: &mut SparseLu, k: f64| {
+            coupled_columns(c, nx, ny, k);
+            let mut x = rhs.clone();
+            c.solve(&mut x).unwrap();
+            let mut d = SparseLu::new(n, Method::Direct);
+            coupled_columns(&mut d, nx, ny, k);
+            let mut want = rhs.clone();
+            d.solve(&mut want).unwrap();
+            for (a, b) in x.iter().zip(&want) {
+                assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} {b}");
+            }
+            (c.stats.factorisations, c.stats.krylov_fallbacks)
+        };
+        // Fail, fail (spell 0), spell of 1, fail: a spell of 2 follows.
+        for k in [1.5, 1.5, 1.5, 1.5] {
+            solve(&mut c, k);
+        }
+        assert_eq!(c.spell(), (2, 4));
+        assert_eq!(c.stats.factorisations, 3);
+        // Far from the kept factors: two iterations do not solve it.
+        assert_eq!(solve(&mut c, 3.0), (4, 4));
+        // The same matrix again: its new factors solve it.
+        assert_eq!(solve(&mut c, 3.0), (4, 4));
+        assert_eq!(c.spell().0, 0);
+        assert!(c.factor.is_none());
+    }
+
+    /// An abandoned step puts back the spell's factors it replaced or
+    /// dropped.
+    #[test]
+    fn an_abandoned_step_puts_back_the_spell_factors() {
+        let (nx, ny) = (2, 3);
+        let (mut c, rhs) = short_sweeps(nx, ny);
+        let solve = |c: &mut SparseLu, k: f64| {
+            coupled_columns(c, nx, ny, k);
+            let mut x = rhs.clone();
+            c.solve(&mut x).unwrap();
+        };
+        // Fail, fail (spell 0), spell of 1, fail: a spell of 2 follows.
+        for k in [1.5, 1.5, 1.5, 1.5] {
+            solve(&mut c, k);
+        }
+        assert!(c.state().factor.is_some());
+        // Refactored inside the spell, then dropped at its end.
+        for (last, k) in [(1, 3.0), (0, 3.0)] {
+            let kept = c.state();
+            c.begin_step();
+            let spell = c.spell();
+            solve(&mut c, k);
+            assert_eq!(c.spell().0, last);
+            assert!(c.state() != kept);
+            c.abandon_step();
+            c.set_spell(spell);
+            assert!(c.state() == kept);
+            c.begin_step();
+            solve(&mut c, k);
+        }
+        assert!(c.state().factor.is_none());
     }
 
     /// A sweep that converges ends the doubling: the next failure is
-    /// followed by no spell.
+    /// followed by no spell. A solver given another's spell and kept
+    /// factors (a resumed run) solves as it does, with the same bits.
     #[test]
-    fn a_converged_sweep_resets_the_direct_spell() {
+    fn a_converged_sweep_resets_the_spell() {
         let (nx, ny) = (2, 3);
         let n = nx * ny * NV;
         // Columns coupled strongly (one sweep far from the inverse) or
@@ -1531,18 +1655,24 @@ mod tests {
         for k in [1.5, 1.5, 1.5, 1.5] {
             solve(&mut c, k);
         }
-        // A solver given this one's spell (a resumed run) solves the next
-        // system as it does: directly, with the same bits.
         let spell = c.spell();
         assert_eq!(spell, (2, 4));
         let mut resumed = SparseLu::new(n, method);
+        resumed.restore(c.state()).unwrap();
         resumed.set_spell(spell);
         let (mut a, mut b) = (rhs.clone(), rhs.clone());
         for (m, x) in [(&mut c, &mut a), (&mut resumed, &mut b)] {
             assemble(m, 1.5);
             m.solve(x).unwrap();
         }
-        assert_eq!(resumed.stats.krylov_iterations, 0, "inside the spell");
+        assert_eq!(
+            (
+                resumed.stats.factorisations,
+                resumed.stats.krylov_iterations
+            ),
+            (0, 1),
+            "inside the spell, on the restored factors"
+        );
         assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()));
         assert_eq!(resumed.spell(), c.spell());
         let before = solve(&mut c, 1.5);
