@@ -18,15 +18,25 @@ fn read(dir: &Path) -> Result<Series, String> {
     let mut out = Series::new();
     for row in reader.records() {
         let row = row.map_err(|e| format!("{}: {e}", path.display()))?;
-        let value = |k: usize| -> Result<f64, String> {
-            row.get(k)
-                .and_then(|v| v.parse().ok())
-                .ok_or_else(|| format!("{}: column {k} of {row:?}", path.display()))
+        // An empty field is a column without a bed (no h_bed, u_surf).
+        let value = |k: usize| -> Result<Option<f64>, String> {
+            match row.get(k) {
+                Some("") => Ok(None),
+                Some(v) => v
+                    .parse()
+                    .map(Some)
+                    .map_err(|_| format!("{}: column {k} of {row:?}", path.display())),
+                None => Err(format!("{}: no column {k} in {row:?}", path.display())),
+            }
         };
-        let t = (value(0)? * 1e3).round() as i64;
-        out.entry(t)
-            .or_default()
-            .push((value(1)?, value(2)?, value(3)?));
+        let (Some(t), Some(x)) = (value(0)?, value(1)?) else {
+            return Err(format!("{}: a row without t or x", path.display()));
+        };
+        if let (Some(h), Some(u)) = (value(2)?, value(3)?) {
+            out.entry((t * 1e3).round() as i64)
+                .or_default()
+                .push((x, h, u));
+        }
     }
     Ok(out)
 }

@@ -458,7 +458,7 @@ fn an_interrupt_abandons_the_step_and_leaves_the_stepper_as_before() {
         "the interrupted step changed the Krylov path's stepper"
     );
     // A narrow periodic row, where the column sweep fails on most systems
-    // and the direct spell (in the state) changes within a step: an
+    // and the spell (in the state) changes within a step: an
     // interrupt after some of its solves leaves the spell as it was.
     let (sim, x0) = tilt_state(&["bed.phi0=0.566", "mesh.cells_y=60"]);
     let row = Grid::plane(Axis::uniform(3, 9e-4, true), sim.settle_grid.y.clone());

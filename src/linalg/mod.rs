@@ -41,7 +41,7 @@ impl LinearSolver {
         }
     }
 
-    /// The sparse solver's direct-solve spell ([`SparseLu::spell`]); none
+    /// The sparse solver's spell on kept factors ([`SparseLu::spell`]); none
     /// for a column.
     pub fn spell(&self) -> (usize, usize) {
         match self {
@@ -90,6 +90,13 @@ impl LinearSolver {
     pub fn abandon_step(&mut self) {
         if let LinearSolver::Sparse(s) = self {
             s.abandon_step();
+        }
+    }
+
+    /// Ends a step that is not abandoned ([`SparseLu::end_step`]).
+    pub fn end_step(&mut self) {
+        if let LinearSolver::Sparse(s) = self {
+            s.end_step();
         }
     }
 

@@ -59,7 +59,7 @@ pub enum Method {
     /// (`SparseLu::column_sweeps`). Solved directly after
     /// `max_iterations` without convergence; after repeated failures the
     /// next systems are preconditioned by that solve's factors instead
-    /// (a spell, [`FACTOR_SPELL`]).
+    /// (a spell, `FACTOR_SPELL`).
     Columns {
         nx: usize,
         ny: usize,
@@ -532,7 +532,7 @@ impl SparseLu {
         self.row_idx.len()
     }
 
-    /// The direct-solve spell of [`Method::Columns`]: (solves left in it,
+    /// The spell of [`Method::Columns`] on kept factors: (solves left in it,
     /// the length of the next), for a checkpoint.
     pub fn spell(&self) -> (usize, usize) {
         (self.factor_spell, self.next_spell)
@@ -550,11 +550,6 @@ impl SparseLu {
         self.values.fill(0.0);
         self.extra.clear();
         self.trail.next = 0;
-    }
-
-    /// Drops the kept factors: the next solve factors afresh.
-    pub fn forget_factors(&mut self) {
-        self.factor = None;
     }
 
     /// y = A x with the assembled (unscaled) matrix.
@@ -599,6 +594,13 @@ impl SparseLu {
     /// changes are put back by [`SparseLu::abandon_step`].
     pub fn begin_step(&mut self) {
         self.mark = Some(StepMark::default());
+    }
+
+    /// Ends the step begun last without putting anything back: the copies
+    /// [`SparseLu::begin_step`] took (a pattern, factors replaced or
+    /// dropped) are freed.
+    pub fn end_step(&mut self) {
+        self.mark = None;
     }
 
     /// Puts back the pattern and the kept factors of the step begun last
@@ -752,8 +754,11 @@ impl SparseLu {
         Ok(())
     }
 
-    /// Whether factors outlive the solve that made them: always with
-    /// [`Method::Krylov`], during a spell with [`Method::Columns`].
+    /// Whether factors can outlive the solve that made them (and so are
+    /// kept with their source for a checkpoint, and marked for
+    /// [`SparseLu::abandon_step`]): always with [`Method::Krylov`]; with
+    /// [`Method::Columns`] those of every direct solve after a failed
+    /// sweep, dropped at the end of that solve unless a spell follows.
     fn keeps_factors(&self) -> bool {
         !matches!(self.method, Method::Direct)
     }

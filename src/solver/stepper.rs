@@ -34,7 +34,9 @@ pub struct Trace {
     /// Every failed Newton attempt.
     pub fail: bool,
     /// The linear work of every step, its rejected attempts included:
-    /// Newton and GMRES iterations, failed sweeps and factorisations.
+    /// Newton and GMRES iterations, fallbacks (GMRES solves that missed
+    /// their tolerance: a failed sweep, or a system of a spell its kept
+    /// factors did not solve) and factorisations.
     pub linear: bool,
 }
 
@@ -223,7 +225,7 @@ pub struct StepperState {
     /// Accepted steps since the stage began.
     #[serde(default)]
     pub stage_steps: usize,
-    /// The sparse solver's direct-solve spell after failed sweeps (solves
+    /// The sparse solver's spell on kept factors after failed sweeps (solves
     /// left, the next one's length): a resumed box solves its next systems
     /// as the uninterrupted run does.
     #[serde(default)]
@@ -1038,7 +1040,7 @@ impl Stepper {
     ///
     /// An interrupt raised during the step abandons it at the next Newton
     /// iteration, restores the counters, the rescue level, the linear
-    /// solver's direct spell and the sparse pattern and kept factors it
+    /// solver's spell and the sparse pattern and kept factors it
     /// changed, and returns
     /// [`StepError::Interrupted`]: the stepper is as before the step, so a
     /// checkpoint of it continues as the uninterrupted run.
@@ -1058,6 +1060,7 @@ impl Stepper {
             self.solver.abandon_step();
             return taken;
         }
+        self.solver.end_step();
         if let Some(after) = self.solver.sparse_stats() {
             let factorisations = after.factorisations - before.factorisations;
             let krylov = after.krylov_iterations - before.krylov_iterations;
@@ -1068,7 +1071,7 @@ impl Stepper {
             self.stats.factorisation_ns += after.factorisation_ns - before.factorisation_ns;
             if self.trace.linear {
                 eprintln!(
-                    "t {t0:.4} {} newton {} krylov {krylov} failed sweeps {fallbacks} factorisations {factorisations}",
+                    "t {t0:.4} {} newton {} krylov {krylov} fallbacks {fallbacks} factorisations {factorisations}",
                     if taken.is_ok() { "step" } else { "failed" },
                     self.stats.newton_iterations - kept.0.newton_iterations,
                 );
