@@ -196,6 +196,7 @@ impl Observer for Writer<'_> {
         let mut c = c.clone();
         if let Some(run) = &mut c.run {
             run.wall_seconds += self.start.elapsed().as_secs_f64();
+            run.work_seconds = run.work_seconds.plus(&c.stepper.stats);
         }
         self.dir.write_checkpoint(&c).map_err(|e| {
             RunError::Io(format!(

@@ -334,8 +334,9 @@ pub struct Summary {
     pub refilled_cells: usize,
     /// Wall-clock seconds of the whole run, over all its legs.
     pub wall_seconds: f64,
-    /// Of the last leg's wall time: residual and Jacobian assembly, linear
-    /// solves (factorisations included), sparse numeric factorisations.
+    /// Of the wall time over all legs: residual and Jacobian assembly,
+    /// linear solves (factorisations included), sparse numeric
+    /// factorisations.
     pub assembly_seconds: f64,
     pub linear_seconds: f64,
     pub factorisation_seconds: f64,
@@ -362,6 +363,7 @@ fn extreme(
 impl Summary {
     pub fn new(sim: &Simulation, out: &Outcome, wall_seconds: f64) -> Summary {
         let last = out.samples.last().copied().unwrap_or_default();
+        let work = out.work_seconds_before.plus(&out.stats);
         let u_max = extreme(&out.samples, |s| s.u_surf, true);
         let p_min = extreme(&out.samples, |s| Some(s.p_bottom), false);
         let p_max = extreme(&out.samples, |s| Some(s.p_bottom), true);
@@ -426,9 +428,9 @@ impl Summary {
             krylov_fallbacks: out.stats.krylov_fallbacks,
             refilled_cells: out.stats.refilled_cells,
             wall_seconds,
-            assembly_seconds: out.stats.assembly_ns as f64 * 1e-9,
-            linear_seconds: out.stats.linear_ns as f64 * 1e-9,
-            factorisation_seconds: out.stats.factorisation_ns as f64 * 1e-9,
+            assembly_seconds: work.assembly,
+            linear_seconds: work.linear,
+            factorisation_seconds: work.factorisation,
             time_scale: out.scales.time,
             velocity_scale: v,
             pressure_scale: out.scales.pressure,

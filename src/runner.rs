@@ -6,7 +6,7 @@
 //! for this resolved case, is not run again; an interrupted one resumes from
 //! its checkpoint. A failing run does not stop the others. Runs are
 //! independent, so their outputs are the same whatever the number of jobs
-//! (only `wall_seconds` differs).
+//! (only the wall times differ: `wall_seconds` and its split).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};

@@ -24,7 +24,7 @@ use crate::numerics::Numerics;
 use crate::solver::discretisation::{CellFields, Discretisation, Workspace};
 use crate::solver::init::{Suspension, bed_for_phi0, state_from_rows, static_bed};
 use crate::solver::layout::{Layout, NV, UF, US};
-use crate::solver::stepper::{Stats, StepError, Stepper, StepperState, Trace};
+use crate::solver::stepper::{Stats, StepError, Stepper, StepperState, Trace, WorkSeconds};
 use serde::{Deserialize, Serialize};
 
 pub use crate::steady::{SteadyFlow, SteadyState, steady_flow, steady_state};
@@ -93,6 +93,9 @@ pub struct RunState {
     pub t_end: f64,
     /// Wall-clock seconds of the earlier legs of this run.
     pub wall_seconds: f64,
+    /// Of those: assembly, linear solves, sparse factorisations.
+    #[serde(default)]
+    pub work_seconds: WorkSeconds,
 }
 
 /// A resumable snapshot of a run.
@@ -171,6 +174,8 @@ pub struct Outcome {
     pub warnings: Vec<String>,
     /// Wall-clock seconds of the earlier legs (resumed runs).
     pub wall_seconds_before: f64,
+    /// Of those: assembly, linear solves, sparse factorisations.
+    pub work_seconds_before: WorkSeconds,
 }
 
 /// Why a run ended early.
@@ -551,6 +556,7 @@ impl Simulation {
                     warned: Vec::new(),
                     t_end,
                     wall_seconds: 0.0,
+                    work_seconds: WorkSeconds::default(),
                 };
                 for w in self.case_warnings() {
                     self.warn(observer, &mut run, &w.clone(), w);
@@ -674,6 +680,7 @@ impl Simulation {
             failure_fields,
             warnings: run.warnings,
             wall_seconds_before: run.wall_seconds,
+            work_seconds_before: run.work_seconds,
         })
     }
 
@@ -832,6 +839,7 @@ impl Simulation {
             failure_fields: None,
             warnings: Vec::new(),
             wall_seconds_before: 0.0,
+            work_seconds_before: WorkSeconds::default(),
         }
     }
 

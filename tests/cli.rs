@@ -244,14 +244,15 @@ fn an_extended_run_equals_a_straight_run() {
     first.extend(base);
     let (code, _, stderr) = dilatant(&first, d);
     assert_eq!(code, 0, "{stderr}");
-    let wall = |dir: &str| -> f64 {
+    // The wall time and its split: assembly, linear solves.
+    let timing = |dir: &str| -> [f64; 3] {
         let s: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap(),
         )
         .unwrap();
-        s["wall_seconds"].as_f64().unwrap()
+        ["wall_seconds", "assembly_seconds", "linear_seconds"].map(|k| s[k].as_f64().unwrap())
     };
-    let first_leg = wall("split");
+    let first_leg = timing("split");
     // Resuming a finished run without a later end is refused.
     let (code, _, stderr) = dilatant(&["run", "--resume", "split", "--quiet"], d);
     assert_eq!(code, 2, "{stderr}");
@@ -280,7 +281,17 @@ fn an_extended_run_equals_a_straight_run() {
         let b = std::fs::read(d.join("split").join(file)).unwrap();
         assert!(a == b, "{file} of the extended run differs");
     }
-    assert!(wall("split") > first_leg, "wall_seconds is not the total");
+    // Each covers both legs.
+    let both = timing("split");
+    for (k, name) in ["wall", "assembly", "linear"].iter().enumerate() {
+        assert!(
+            both[k] > first_leg[k] && first_leg[k] > 0.0,
+            "{name} seconds: {} of both legs, {} of the first",
+            both[k],
+            first_leg[k]
+        );
+    }
+    assert!(both[0] >= both[1] + both[2], "{both:?}");
 }
 
 /// A `--set` variant writes to its own directory, and its description

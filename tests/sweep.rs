@@ -66,6 +66,7 @@ fn strip_timing(v: &mut serde_json::Value) {
                 "assembly_seconds",
                 "linear_seconds",
                 "factorisation_seconds",
+                "work_seconds",
             ] {
                 m.remove(k);
             }

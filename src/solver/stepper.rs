@@ -126,9 +126,9 @@ pub struct Stats {
     /// Wall time in nanoseconds: residual and Jacobian assembly, linear
     /// solves (factorisations included), and of these the sparse numeric
     /// factorisations (0 on the column, whose banded solve factors as it
-    /// goes). Not part of any result, nor of a checkpoint (which stays
-    /// the same bytes whatever the machine's speed): a resumed run counts
-    /// its own leg only.
+    /// goes). Not part of any result, nor of the stepper's checkpointed
+    /// state: a resumed stepper counts its own leg, and the run's state
+    /// keeps the earlier legs' ([`WorkSeconds`]).
     #[serde(skip)]
     pub assembly_ns: u64,
     #[serde(skip)]
@@ -169,6 +169,27 @@ impl Stats {
             assembly_ns: self.assembly_ns + o.assembly_ns,
             linear_ns: self.linear_ns + o.linear_ns,
             factorisation_ns: self.factorisation_ns + o.factorisation_ns,
+        }
+    }
+}
+
+/// Where some legs of a run spent their wall time \[s\]: the seconds of
+/// [`Stats`]'s `assembly_ns`, `linear_ns` and `factorisation_ns`, kept
+/// across legs (a checkpoint's run state holds the earlier legs').
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WorkSeconds {
+    pub assembly: f64,
+    pub linear: f64,
+    pub factorisation: f64,
+}
+
+impl WorkSeconds {
+    /// These seconds and those a stepper counted since its leg began.
+    pub fn plus(&self, s: &Stats) -> WorkSeconds {
+        WorkSeconds {
+            assembly: self.assembly + s.assembly_ns as f64 * 1e-9,
+            linear: self.linear + s.linear_ns as f64 * 1e-9,
+            factorisation: self.factorisation + s.factorisation_ns as f64 * 1e-9,
         }
     }
 }
