@@ -153,7 +153,7 @@ impl Default for Numerics {
             reuse_clear_fluid: true,
             pressure_error: true,
             linear: Linear::Auto,
-            krylov_tolerance: 1e-6,
+            krylov_tolerance: 1e-5,
             krylov_max_iter: 100,
             upwind_width: 1e-9,
             fluid_upwind_width: 1e-6,
